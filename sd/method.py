@@ -1,0 +1,236 @@
+"""Segmentation Dreamer's change to DreamerV3, in one place.
+
+A method (DESIGN.md §4, `configs/methods.yaml`) is a point in a small space: what the
+encoder sees, what the RGB decoder reconstructs, where the relevance mask comes from,
+and whether a binary mask head with stop-gradient and selective L2 is used. The world
+model owns one `ReconstructionObjective` and asks it for the encoder input and for the
+reconstruction loss terms; nothing else in the agent knows about masks.
+
+Conventions (shared with sd.agent):
+    images from replay   (B, T, H, W, 3) uint8
+    masks from replay    (B, T, H, W) bool     keys: "mask" (GT), "mask_fm" (mask model)
+    image tensors here   (B, T, 3, H, W) float32 in [-0.5, 0.5]
+    loss terms           (B, T) per-step values; the world model averages and scales them
+
+Image loss normalisation: DreamerV3's image term is the squared error summed over all
+pixels and channels (a unit-variance Gaussian log-likelihood). Selective L2 multiplies the
+per-pixel error by a 0/1 weight and keeps that sum, i.e. dropped pixels simply contribute
+nothing and the remaining pixels keep their scale (no re-normalisation by the kept count),
+so the loss scale does not jump from frame to frame with the number of dropped pixels.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Callable
+
+import torch
+import yaml
+
+from sd.errors import UserError, unknown
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+METHODS_FILE = CONFIG_DIR / "methods.yaml"
+
+# sigmoid threshold that turns the mask head's output into mask_SD (paper, appendix
+# "Details on Selective L2 Loss").
+MASK_SD_THRESHOLD = 0.9
+# |prediction| threshold that turns the RGB decoder's masked-image prediction into a
+# binary "decoder mask" for the precision/recall metrics (figure "selective vs naive"):
+# a pixel counts as predicted relevant when any channel of the [0, 1] prediction is
+# above this value (masked-out pixels are black, i.e. 0).
+DECODER_MASK_THRESHOLD = 0.1
+
+_CHOICES = {
+    "env": ("distracted", "clean"),
+    "encoder_input": ("raw", "masked"),
+    "rgb_target": ("raw", "masked"),
+    "mask_source": ("none", "gt", "model"),
+}
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    name: str
+    description: str
+    env: str
+    encoder_input: str
+    rgb_target: str
+    mask_source: str
+    mask_model: str | None
+    mask_head: bool
+    head_stop_grad: bool
+    selective_l2: bool
+    relevance: str
+
+    @property
+    def distracted(self) -> bool:
+        return self.env == "distracted"
+
+    @property
+    def needs_mask_fm(self) -> bool:
+        """Whether transitions need a mask-model mask stored beside the GT mask."""
+        return self.mask_source == "model"
+
+    @property
+    def relevance_mask_key(self) -> str | None:
+        """Replay key of the mask that defines the masked target/input."""
+        return {"none": None, "gt": "mask", "model": "mask_fm"}[self.mask_source]
+
+    @property
+    def needs_mask_at_test(self) -> bool:
+        return self.encoder_input == "masked"
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@functools.lru_cache(maxsize=None)
+def _method_table(path: str = str(METHODS_FILE)) -> dict[str, dict]:
+    try:
+        table = yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as exc:
+        raise UserError(f"malformed method table {path}: {exc}".splitlines()[0]) from None
+    if not isinstance(table, dict):
+        raise UserError(f"malformed method table {path}: expected a mapping of method names")
+    return table
+
+
+def method_names() -> list[str]:
+    return sorted(_method_table())
+
+
+def load_method(name: str) -> MethodSpec:
+    """`sd-gt` or `BASE@MASKMODEL` (e.g. `sd-approx@persam-1`, `naive-l2@corrupt-drop0.3`)."""
+    base, _, mask_model = name.partition("@")
+    table = _method_table()
+    if base not in table:
+        raise unknown("method", base, table)
+    entry = dict(table[base])
+    expected = {f.name for f in fields(MethodSpec)} - {"name"}
+    missing, extra = expected - set(entry), set(entry) - expected
+    if missing or extra:
+        raise UserError(
+            f"method {base!r} in {METHODS_FILE.name}: "
+            + (f"missing keys {sorted(missing)} " if missing else "")
+            + (f"unknown keys {sorted(extra)}; valid: {sorted(expected)}" if extra else "")
+        )
+    for key, choices in _CHOICES.items():
+        if entry[key] not in choices:
+            raise UserError(f"method {base!r}: {key}={entry[key]!r}; valid: {', '.join(choices)}")
+    spec = MethodSpec(name=name, **entry)
+    if mask_model:
+        if spec.mask_source != "model":
+            raise UserError(f"method {base!r} uses no mask model, so {name!r} is not valid; "
+                            f"only methods with mask_source=model take @MODEL")
+        spec = replace(spec, mask_model=mask_model)
+    if spec.mask_source == "model" and not spec.mask_model:
+        raise UserError(f"method {name!r} needs a mask model: write it as {base}@MODEL-N")
+    if spec.selective_l2 and not spec.mask_head:
+        raise UserError(f"method {name!r}: selective_l2 needs mask_head (mask_SD comes from it)")
+    if spec.encoder_input == "masked" and spec.mask_source == "none":
+        raise UserError(f"method {name!r}: encoder_input=masked needs a mask source")
+    return spec
+
+
+# ----------------------------------------------------------------------------------------
+# The objective: tensors in, named loss terms out.
+# ----------------------------------------------------------------------------------------
+
+def image_to_float(image):
+    """(B, T, H, W, 3) uint8 -> (B, T, 3, H, W) float32 in [-0.5, 0.5]."""
+    return image.permute(0, 1, 4, 2, 3).float().div_(255.0).sub_(0.5)
+
+
+def apply_mask(image_f, mask):
+    """Zero (black) the pixels outside `mask`: image_f (B,T,3,H,W) in [-0.5,0.5], mask (B,T,H,W)."""
+    black = -0.5
+    return (image_f - black) * mask.unsqueeze(2).to(image_f.dtype) + black
+
+
+def binary_stats(pred, truth) -> dict[str, float]:
+    """IoU, precision, recall of bool tensors (any shape), pooled over all pixels.
+    Empty denominators give 1.0 (nothing to find / nothing claimed is a perfect score)."""
+    pred, truth = pred.bool(), truth.bool()
+    tp = (pred & truth).sum().item()
+    fp = (pred & ~truth).sum().item()
+    fn = (~pred & truth).sum().item()
+    iou = tp / (tp + fp + fn) if (tp + fp + fn) else 1.0
+    precision = tp / (tp + fp) if (tp + fp) else 1.0
+    recall = tp / (tp + fn) if (tp + fn) else 1.0
+    return {"iou": iou, "precision": precision, "recall": recall}
+
+
+def frame_iou(pred, truth):
+    """Per-frame IoU of bool arrays (..., H, W) -> (...); empty union gives 1."""
+    inter = (pred & truth).sum(axis=(-2, -1))
+    union = (pred | truth).sum(axis=(-2, -1))
+    return (inter / union.clip(min=1)) * (union > 0) + (union == 0)
+
+
+class ReconstructionObjective(torch.nn.Module):
+    """Owned by the world model (so the mask head is in its optimiser and checkpoint).
+
+    make_decoder(out_channels) builds a decoder from features (B, T, F) to
+    (B, T, out_channels, H, W); the world model passes its own decoder factory so the
+    mask head has the RGB decoder's architecture with one output channel.
+    """
+
+    def __init__(self, spec: MethodSpec, make_decoder: Callable[[int], torch.nn.Module]):
+        super().__init__()
+        self.spec = spec
+        self.mask_head = make_decoder(1) if spec.mask_head else None
+
+    # --- what the encoder sees (also used when acting) -----------------------------------
+    def encoder_input(self, obs) -> torch.Tensor:
+        """obs: dict with 'image' (B,T,H,W,3) uint8 [+ 'mask_fm'] -> (B,T,3,H,W) float."""
+        image = image_to_float(obs["image"])
+        if self.spec.encoder_input == "masked":
+            image = apply_mask(image, obs[self.spec.relevance_mask_key])
+        return image
+
+    def rgb_target(self, batch):
+        image = image_to_float(batch["image"])
+        if self.spec.rgb_target == "masked":
+            image = apply_mask(image, batch[self.spec.relevance_mask_key])
+        return image
+
+    # --- loss terms ----------------------------------------------------------------------
+    def losses(self, feat, rgb_pred, batch):
+        """feat (B,T,F) world-model features [h; z]; rgb_pred (B,T,3,H,W) decoder mean.
+
+        Returns (terms, metrics): terms maps names to (B,T) tensors ("image", and "mask"
+        when the head exists); metrics maps names to floats for logging."""
+        target = self.rgb_target(batch)
+        sq_err = (rgb_pred - target).square()                         # (B,T,3,H,W)
+        metrics: dict[str, float] = {}
+        terms = {}
+        if self.mask_head is not None:
+            mask_fm = batch[self.spec.relevance_mask_key]             # (B,T,H,W) bool
+            head_in = feat.detach() if self.spec.head_stop_grad else feat
+            logits = self.mask_head(head_in)[:, :, 0]                 # (B,T,H,W)
+            bce = torch.nn.functional.binary_cross_entropy_with_logits(
+                logits, mask_fm.to(logits.dtype), reduction="none")
+            terms["mask"] = bce.sum((-2, -1))                         # summed like the image
+            with torch.no_grad():
+                mask_sd = torch.sigmoid(logits) > MASK_SD_THRESHOLD
+            if self.spec.selective_l2:
+                drop = mask_sd & ~mask_fm                             # pixel_SD \ pixel_FM
+                sq_err = sq_err * (~drop).unsqueeze(2).to(sq_err.dtype)
+                metrics["mask/selective_drop_frac"] = drop.float().mean().item()
+            if "mask" in batch:
+                metrics.update({f"mask/{k}_head": v for k, v in binary_stats(mask_sd, batch["mask"]).items()})
+        terms["image"] = sq_err.sum((-3, -2, -1))                     # (B,T)
+        with torch.no_grad():
+            if "mask" in batch:
+                gt = batch["mask"]
+                if self.spec.mask_source == "model":
+                    stats = binary_stats(batch["mask_fm"], gt)
+                    metrics.update({f"mask/{k}_fm": v for k, v in stats.items()})
+                if self.spec.rgb_target == "masked":
+                    dec_mask = (rgb_pred + 0.5).amax(dim=2) > DECODER_MASK_THRESHOLD
+                    stats = binary_stats(dec_mask, gt)
+                    metrics["mask/precision_dec"] = stats["precision"]
+                    metrics["mask/recall_dec"] = stats["recall"]
+        return terms, metrics
