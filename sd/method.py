@@ -234,3 +234,29 @@ class ReconstructionObjective(torch.nn.Module):
                     metrics["mask/precision_dec"] = stats["precision"]
                     metrics["mask/recall_dec"] = stats["recall"]
         return terms, metrics
+
+    # --- qualitative dump ----------------------------------------------------------------
+    @torch.no_grad()
+    def qualitative_rows(self, feat, rgb_pred, batch, frames: int = 8):
+        """Rows for a PNG (paper figure "binary mask predictions"): observation, GT mask,
+        mask_FM, mask-head probability, RGB target, RGB prediction — for `frames` frames
+        spread over the first replayed sequence. Returns (rows, labels) of numpy images."""
+        steps = torch.linspace(0, feat.shape[1] - 1, min(frames, feat.shape[1])).long()
+
+        def pick(x):                       # (B,T,...) -> (frames, ...) numpy
+            return x[0, steps].float().cpu().numpy()
+
+        def chw_to_hwc(x):                 # float in [-0.5, 0.5] (F,3,H,W) -> (F,H,W,3) [0,1]
+            return (x.transpose(0, 2, 3, 1) + 0.5).clip(0, 1)
+
+        rows, labels = [list(pick(batch["image"]).astype("uint8"))], ["observation"]
+        if "mask" in batch:
+            rows.append(list(pick(batch["mask"]) > 0.5)); labels.append("GT mask")
+        if "mask_fm" in batch:
+            rows.append(list(pick(batch["mask_fm"]) > 0.5)); labels.append("mask_FM")
+        if self.mask_head is not None:
+            prob = torch.sigmoid(self.mask_head(feat[:1, steps]))[0, :, 0]
+            rows.append(list(prob.float().cpu().numpy())); labels.append("head (sigmoid)")
+        rows.append(list(chw_to_hwc(pick(self.rgb_target(batch))))); labels.append("RGB target")
+        rows.append(list(chw_to_hwc(pick(rgb_pred)))); labels.append("RGB prediction")
+        return rows, labels
