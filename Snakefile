@@ -1,0 +1,61 @@
+# Segmentation Dreamer: the paper's tables and figures from runs this workflow schedules.
+#
+#   snakemake -j2 tables                         # default study: configs/study/quick.yaml
+#   snakemake -j2 figures --config profile=smoke
+#   snakemake -j2 results/figures/dmc-curves.png # one figure and only the runs it needs
+#   snakemake -j2 all --config profile=paper     # everything (better: --profile profiles/slurm)
+#   snakemake --report results/report.html       # HTML report of the tables and figures
+#
+# The study (which tasks x methods x seeds, budgets, tables, figures) is a profile under
+# configs/study/, validated against workflow/schemas/study.schema.yaml. Rules live in
+# workflow/rules/; baselines listed in the study's `baselines:` bring their own rules from
+# baselines/<name>/rules.smk (see baselines/README.md).
+import os
+import sys
+
+from snakemake.utils import min_version
+
+from analysis import paths
+from analysis.study import FIT_MODELS, load_study
+from sd.errors import UserError
+
+min_version("9.0")
+
+try:
+    study = load_study(config)
+except UserError as exc:
+    # One line, no traceback: the message names the bad value and the valid ones.
+    sys.exit(f"study config error: {exc}")
+
+# PerSAM needs SAM weights (`sd masks fit --help`); say so before hours of other jobs run.
+if any(fit[1] == "persam" for fit in study.mask_fits()) and not (
+    study.config["masks"]["weights"].get("persam") or os.environ.get("SD_SAM_WEIGHTS")
+):
+    print(
+        "warning: persam-1 runs need SAM weights: set masks.weights.persam in the study "
+        "(or $SD_SAM_WEIGHTS); without them their fit_mask_model jobs fail",
+        file=sys.stderr,
+    )
+
+# Jobs run this interpreter's `sd` (the .venv need not be activated).
+PYTHON = sys.executable
+RESULTS = paths.RESULTS
+
+report: "workflow/report/workflow.rst"
+
+
+include: "workflow/rules/common.smk"
+include: "workflow/rules/masks.smk"
+include: "workflow/rules/train.smk"
+include: "workflow/rules/analysis.smk"
+
+for _baseline in study.baselines:
+
+    include: f"baselines/{_baseline}/rules.smk"
+
+
+rule all:
+    default_target: True
+    input:
+        rules.tables.input,
+        rules.figures.input,

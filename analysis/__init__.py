@@ -1,0 +1,17 @@
+"""Analysis side of the Segmentation Dreamer pipeline.
+
+    paths      run / mask-model directory layout (the task-name <-> path mapping)
+    study      study configs (configs/study/*.yaml): load, validate, expand into runs
+    aggregate  run directories -> tidy pandas tables (evaluations, episodes, metrics)
+    stats      "final" performance, mean +- SEM, IQM with stratified-bootstrap CIs
+    tables     Markdown / LaTeX / CSV / HTML tables of final performance
+    figures    the paper's figures (seaborn; PNG + PDF)
+    mask_quality  the table of mask sources vs ground truth (from `sd masks eval`)
+    pipeline   what the Snakemake rules run (workflow/scripts/ are thin wrappers)
+    labels     display names of tasks and methods
+    reference  the paper's reported numbers (DESIGN.md §8)
+    atomic     atomic file writes (temp file + os.replace)
+
+Nothing here imports torch or the simulators (study.py asks sd.method about method names,
+which does), so tables and figures run anywhere pandas does.
+"""

@@ -1,0 +1,125 @@
+"""Run directories -> tidy pandas tables.
+
+A run directory (written by `sd train` or a baseline rule) holds `eval.jsonl` (one row per
+evaluation: step, return_mean, returns [per episode], length_mean, iou_mean, ious [per
+episode or null]) and `metrics.jsonl` (one row per logging interval: step, loss/*,
+mask/*, fps, ...). This module reads them into three tidy tables, each with the run's
+`task`, `method`, `seed` in front:
+
+    evals     one row per (run, evaluation)              step, return_mean, length_mean, iou_mean, episodes
+    episodes  one row per (run, evaluation, episode)     step, episode, return, iou
+    metrics   one row per (run, metrics row)             step, and every numeric metric column
+
+A resumed run can log an evaluation step twice (evaluations after its last checkpoint
+are redone); the last row of a step wins.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis import paths
+
+ID_COLUMNS = ["task", "method", "seed"]
+EVAL_COLUMNS = ["step", "return_mean", "length_mean", "iou_mean", "episodes"]
+EPISODE_COLUMNS = ["step", "episode", "return", "iou"]
+EVAL_FILE = "eval.jsonl"
+METRICS_FILE = "metrics.jsonl"
+
+
+class RunLogError(ValueError):
+    """A run's logs are missing or malformed (names the file and line)."""
+
+
+@dataclass
+class Tidy:
+    evals: pd.DataFrame
+    episodes: pd.DataFrame
+    metrics: pd.DataFrame
+
+
+def read_jsonl(path) -> list[dict]:
+    path = Path(path)
+    rows = []
+    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise RunLogError(f"{path}:{lineno}: not JSON ({exc.msg})") from None
+        if not isinstance(row, dict) or "step" not in row:
+            raise RunLogError(f"{path}:{lineno}: expected an object with a 'step'")
+        rows.append(row)
+    return rows
+
+
+def _last_per_step(rows: list[dict]) -> list[dict]:
+    by_step = {}
+    for row in rows:
+        by_step[int(row["step"])] = row
+    return [by_step[s] for s in sorted(by_step)]
+
+
+def load_run(record: dict) -> Tidy:
+    """record: {task, method, seed, dir} (as Study.Run.record() gives)."""
+    run = Path(record["dir"])
+    ids = {k: record[k] for k in ID_COLUMNS}
+    eval_path = run / EVAL_FILE
+    if not eval_path.is_file():
+        raise RunLogError(f"{eval_path}: missing (every run must write its evaluations there)")
+    eval_rows = _last_per_step(read_jsonl(eval_path))
+    evals, episodes = [], []
+    for row in eval_rows:
+        returns = row.get("returns") or []
+        ious = row.get("ious") or [None] * len(returns)
+        if len(ious) != len(returns):
+            raise RunLogError(f"{eval_path}: step {row['step']}: {len(returns)} returns but {len(ious)} ious")
+        ret_mean = row.get("return_mean", np.mean(returns) if returns else np.nan)
+        evals.append({**ids, "step": int(row["step"]), "return_mean": float(ret_mean),
+                      "length_mean": _num(row.get("length_mean")),
+                      "iou_mean": _num(row.get("iou_mean")), "episodes": len(returns)})
+        for i, (ret, iou) in enumerate(zip(returns, ious)):
+            episodes.append({**ids, "step": int(row["step"]), "episode": i,
+                             "return": float(ret), "iou": _num(iou)})
+    metrics = []
+    metrics_path = run / METRICS_FILE
+    if metrics_path.is_file():   # baselines may log no training metrics
+        for row in _last_per_step(read_jsonl(metrics_path)):
+            metrics.append({**ids, **{k: v for k, v in row.items()
+                                      if isinstance(v, (int, float)) and not isinstance(v, bool)}})
+    return Tidy(_frame(evals, EVAL_COLUMNS), _frame(episodes, EPISODE_COLUMNS),
+                _frame(metrics, ["step"]))
+
+
+def load_runs(records) -> Tidy:
+    """Concatenate load_run over records; an empty selection gives empty tables."""
+    parts = [load_run(r) for r in records]
+    if not parts:
+        return Tidy(_frame([], EVAL_COLUMNS), _frame([], EPISODE_COLUMNS), _frame([], ["step"]))
+    return Tidy(*(pd.concat([getattr(p, name) for p in parts], ignore_index=True)
+                  for name in ("evals", "episodes", "metrics")))
+
+
+def discover_runs(root) -> list[dict]:
+    """Records of every finished run under `root` (a results/runs folder): */*/seed*/done."""
+    records = []
+    for done in sorted(Path(root).glob(f"*/*/seed*/{paths.DONE}")):
+        task, method, seed = paths.parse_run_dir(done.parent)
+        records.append({"task": task, "method": method, "seed": seed, "dir": str(done.parent)})
+    return records
+
+
+def _num(value) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def _frame(rows: list[dict], columns: list[str]) -> pd.DataFrame:
+    frame = pd.DataFrame(rows, columns=None if rows else ID_COLUMNS + columns)
+    if not rows:
+        return frame
+    return frame.astype({"seed": int, "step": int})

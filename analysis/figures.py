@@ -1,0 +1,333 @@
+"""The paper's figures, drawn from the tidy run tables (seaborn on matplotlib's Agg).
+
+Every `draw_<kind>` takes the tidy data of the figure's runs and a `FigureSpec` and
+returns a matplotlib Figure; `render` saves it as PNG and PDF atomically. Kinds (the
+`kind:` of a figure in the study config):
+
+    curves              test return vs env steps, mean over seeds, SEM band; a panel per task
+    iou-vs-return       training mask IoU (mask_FM vs GT; 1 for GT masks) vs final return
+    precision-recall    precision and recall vs GT over training of the mask model (FM)
+                        and of the SD RGB decoder, for [selective, naive] methods
+    test-iou-vs-return  per-episode test IoU vs episode return over the final evaluations
+    qualitative         the latest qualitative rows (qual/*.png) of each run
+    noise-sweep         final return vs corruption level of corrupted-GT masks
+"""
+from __future__ import annotations
+
+import math
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import seaborn as sns  # noqa: E402
+
+from analysis import atomic, labels, stats  # noqa: E402
+from analysis.aggregate import Tidy  # noqa: E402
+
+FORMATS = (".png", ".pdf")
+PANEL = (3.6, 2.7)         # inches per panel
+DPI = 150
+
+
+@dataclass
+class FigureSpec:
+    kind: str
+    title: str
+    methods: list[str]                  # legend order
+    tasks: list[str]                    # panel order
+    final_fraction: float = 0.1
+    footnote: str = ""                  # budget line(s), printed small under the figure
+    run_dirs: dict | None = None        # (task, method, seed) -> run dir (qualitative)
+
+
+def render(data: Tidy, spec: FigureSpec, out_stem) -> list[Path]:
+    """Draw `spec.kind` and write out_stem.png and out_stem.pdf."""
+    fig = DRAW[spec.kind](data, spec)
+    if spec.footnote:
+        # below the panels (bbox_inches="tight" grows the canvas to include it)
+        width_chars = int(fig.get_figwidth() * 20)
+        fig.text(0.01, -0.01, textwrap.fill(spec.footnote, width_chars), fontsize=6,
+                 color="0.35", va="top", ha="left")
+    outputs = []
+    for ext in FORMATS:
+        path = Path(f"{out_stem}{ext}")
+        atomic.save_figure(fig, path, dpi=DPI, bbox_inches="tight")
+        outputs.append(path)
+    plt.close(fig)
+    return outputs
+
+
+# --- helpers ------------------------------------------------------------------------------
+
+def _palette(methods) -> dict:
+    colours = sns.color_palette("tab10", n_colors=max(10, len(methods)))
+    return {labels.method_label(m): colours[i % len(colours)] for i, m in enumerate(methods)}
+
+
+def _with_labels(frame: pd.DataFrame, spec: FigureSpec) -> pd.DataFrame:
+    frame = frame[frame["method"].isin(spec.methods) & frame["task"].isin(spec.tasks)].copy()
+    frame["Method"] = frame["method"].map(labels.method_label)
+    frame["Task"] = frame["task"].map(labels.task_label)
+    return frame
+
+
+def _panels(n: int, *, ncols: int = 3, sharey=False):
+    ncols = max(1, min(ncols, n))
+    nrows = math.ceil(n / ncols) if n else 1
+    fig, axes = plt.subplots(nrows, ncols, figsize=(PANEL[0] * ncols, PANEL[1] * nrows),
+                             squeeze=False, sharey=sharey)
+    flat = list(axes.flat)
+    for ax in flat[n:]:
+        ax.set_visible(False)
+    return fig, flat
+
+
+def _no_data(ax, what: str) -> None:
+    ax.text(0.5, 0.5, f"no {what} in these runs", ha="center", va="center",
+            transform=ax.transAxes, color="0.4")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _legend(fig, axes) -> None:
+    handles, names = {}, []
+    for ax in axes:
+        for h, name in zip(*ax.get_legend_handles_labels()):
+            if name not in handles:
+                handles[name] = h
+                names.append(name)
+        if ax.get_legend():
+            ax.get_legend().remove()
+    if names:
+        # right of the panels: stays readable with the nine methods of the DMC study
+        fig.legend([handles[n] for n in names], names, loc="center left",
+                   bbox_to_anchor=(1.0, 0.5), frameon=False, fontsize=9)
+
+
+def _finish(fig, axes, spec: FigureSpec):
+    fig.suptitle(spec.title, fontsize=11)
+    fig.tight_layout()
+    _legend(fig, axes)
+    return fig
+
+
+def _run_means(frame: pd.DataFrame, value: str) -> pd.DataFrame:
+    """Per (task, method): mean and SEM over runs of `value`."""
+    rows = []
+    for (task, method), group in frame.groupby(["task", "method"], sort=False):
+        mean, sem = stats.mean_sem(group[value].dropna())
+        rows.append({"task": task, "method": method, "mean": mean, "sem": sem})
+    return pd.DataFrame(rows, columns=["task", "method", "mean", "sem"])
+
+
+def training_iou(data: Tidy) -> pd.DataFrame:
+    """Per run: mean over training of mask/iou_fm (the mask the run learned from vs GT);
+    1.0 for runs on GT masks, NaN for runs without masks."""
+    rows = []
+    runs = data.evals[["task", "method", "seed"]].drop_duplicates()
+    metrics = data.metrics
+    for task, method, seed in runs.itertuples(index=False):
+        source = labels.mask_source(method)
+        if source == "gt":
+            iou = 1.0
+        elif "mask/iou_fm" in metrics:
+            sel = metrics[(metrics.task == task) & (metrics.method == method) & (metrics.seed == seed)]
+            iou = float(sel["mask/iou_fm"].mean()) if sel["mask/iou_fm"].notna().any() else math.nan
+        else:
+            iou = math.nan
+        rows.append({"task": task, "method": method, "seed": seed, "iou": iou})
+    return pd.DataFrame(rows, columns=["task", "method", "seed", "iou"])
+
+
+# --- kinds --------------------------------------------------------------------------------
+
+def draw_curves(data: Tidy, spec: FigureSpec):
+    evals = _with_labels(data.evals, spec)
+    palette = _palette(spec.methods)
+    fig, axes = _panels(len(spec.tasks))
+    for ax, task in zip(axes, spec.tasks):
+        sel = evals[evals.task == task]
+        if sel.empty:
+            _no_data(ax, "evaluations")
+        else:
+            hue_order = [labels.method_label(m) for m in spec.methods if m in set(sel.method)]
+            sns.lineplot(data=sel, x="step", y="return_mean", hue="Method", hue_order=hue_order,
+                         palette=palette, errorbar="se", ax=ax, linewidth=1.5)
+            ax.set_xlabel("env steps")
+            ax.set_ylabel("test return")
+        ax.set_title(labels.task_label(task), fontsize=10)
+    return _finish(fig, axes, spec)
+
+
+def draw_iou_vs_return(data: Tidy, spec: FigureSpec):
+    finals = stats.final_scores(data.evals, spec.final_fraction)
+    runs = finals.merge(training_iou(data), on=["task", "method", "seed"])
+    runs = _with_labels(runs, spec)
+    palette = _palette(spec.methods)
+    fig, axes = _panels(len(spec.tasks))
+    for ax, task in zip(axes, spec.tasks):
+        sel = runs[(runs.task == task) & runs.iou.notna()]
+        if sel.empty:
+            _no_data(ax, "mask IoU")
+        for method in spec.methods:
+            pts = sel[sel.method == method]
+            if pts.empty:
+                continue
+            colour = palette[labels.method_label(method)]
+            ax.scatter(pts.iou, pts.final, color=colour, alpha=0.35, s=14)
+            x, xe = stats.mean_sem(pts.iou)
+            y, ye = stats.mean_sem(pts.final)
+            ax.errorbar(x, y, xerr=None if math.isnan(xe) else xe, yerr=None if math.isnan(ye) else ye,
+                        fmt="o", color=colour, capsize=3, label=labels.method_label(method))
+        ax.set_title(labels.task_label(task), fontsize=10)
+        ax.set_xlabel("training IoU (mask vs GT)")
+        ax.set_ylabel("final test return")
+    return _finish(fig, axes, spec)
+
+
+def draw_precision_recall(data: Tidy, spec: FigureSpec):
+    """Rows: tasks; columns: precision, recall. Dashed: the mask model's masks (FM);
+    solid: the SD RGB decoder's prediction binarised, per method."""
+    metrics = _with_labels(data.metrics, spec)
+    palette = _palette(spec.methods)
+    ncols = 2
+    fig, axes = plt.subplots(len(spec.tasks), ncols, figsize=(PANEL[0] * ncols, PANEL[1] * len(spec.tasks)),
+                             squeeze=False)
+    for row, task in zip(axes, spec.tasks):
+        for ax, stat in zip(row, ("precision", "recall")):
+            sel = metrics[metrics.task == task]
+            drawn = False
+            for method in spec.methods:
+                runs = sel[sel.method == method]
+                label = labels.method_label(method)
+                for source, style, name in (("fm", "--", "mask model"), ("dec", "-", "SD decoder")):
+                    col = f"mask/{stat}_{source}"
+                    if col not in runs or runs[col].isna().all():
+                        continue
+                    sns.lineplot(data=runs, x="step", y=col, errorbar="se", ax=ax,
+                                 color=palette[label], linestyle=style, label=f"{name} ({label})")
+                    drawn = True
+            if not drawn:
+                _no_data(ax, f"{stat} metrics")
+            ax.set_title(f"{labels.task_label(task)}: {stat}", fontsize=10)
+            ax.set_xlabel("env steps")
+            ax.set_ylabel(f"{stat} vs GT")
+    flat = list(axes.flat)
+    return _finish(fig, flat, spec)
+
+
+def draw_test_iou_vs_return(data: Tidy, spec: FigureSpec):
+    """Episodes of each run's final evaluations (the same window as the tables)."""
+    finals = stats.final_scores(data.evals, spec.final_fraction)
+    episodes = data.episodes.merge(finals[["task", "method", "seed", "final_from_step"]],
+                                   on=["task", "method", "seed"])
+    episodes = episodes[episodes.step >= episodes.final_from_step]
+    episodes = _with_labels(episodes, spec)
+    palette = _palette(spec.methods)
+    fig, axes = _panels(len(spec.tasks))
+    for ax, task in zip(axes, spec.tasks):
+        sel = episodes[(episodes.task == task) & episodes.iou.notna()]
+        if sel.empty:
+            _no_data(ax, "per-episode test IoU")
+        else:
+            hue_order = [labels.method_label(m) for m in spec.methods if m in set(sel.method)]
+            sns.scatterplot(data=sel, x="iou", y="return", hue="Method", hue_order=hue_order,
+                            palette=palette, ax=ax, s=16, alpha=0.7, linewidth=0)
+            ax.set_xlabel("episodic IoU (mask model vs GT)")
+            ax.set_ylabel("episode return")
+        ax.set_title(labels.task_label(task), fontsize=10)
+    return _finish(fig, axes, spec)
+
+
+def draw_qualitative(data: Tidy, spec: FigureSpec):
+    """One image per (task, method): the latest qual/*.png of its lowest seed."""
+    images = []
+    for task in spec.tasks:
+        for method in spec.methods:
+            seeds = sorted(s for (t, m, s) in (spec.run_dirs or {}) if t == task and m == method)
+            for seed in seeds:
+                pngs = sorted(Path(spec.run_dirs[(task, method, seed)]).glob("qual/*.png"))
+                if pngs:
+                    images.append((f"{labels.task_label(task)} - {labels.method_label(method)} "
+                                   f"(seed {seed}, {pngs[-1].stem})", plt.imread(pngs[-1])))
+                    break
+    if not images:
+        fig, ax = plt.subplots(figsize=(6, 1.5))
+        _no_data(ax, "qualitative frames (qual/*.png)")
+        fig.suptitle(spec.title, fontsize=11)
+        return fig
+    widths = [img.shape[1] / img.shape[0] for _, img in images]
+    fig, axes = plt.subplots(len(images), 1, figsize=(min(12, 2.2 * max(widths)), 2.4 * len(images)),
+                             squeeze=False)
+    for ax, (title, img) in zip(axes[:, 0], images):
+        ax.imshow(img, interpolation="nearest")
+        ax.set_title(title, fontsize=9)
+        ax.axis("off")
+    fig.suptitle(spec.title, fontsize=11)
+    fig.tight_layout()
+    return fig
+
+
+def corruption_level(method: str) -> tuple[str, float] | None:
+    """`naive-l2@corrupt-drop0.3` -> ("drop", 0.3); None for other methods or multi-op specs."""
+    _, _, spec = method.partition("@")
+    if not spec.startswith("corrupt-"):
+        return None
+    from sd.masks import parse_spec
+    ops = parse_spec(spec).corruptions
+    return (ops[0][0], float(ops[0][1])) if len(ops) == 1 else None
+
+
+def draw_noise_sweep(data: Tidy, spec: FigureSpec):
+    """x: corruption level; one line per base method (selective = sd-approx, naive =
+    naive-l2, ...); runs on GT masks drawn as a dashed reference line."""
+    finals = _with_labels(stats.final_scores(data.evals, spec.final_fraction), spec)
+    rows = []
+    for method in spec.methods:
+        level = corruption_level(method)
+        if level:
+            base = method.partition("@")[0]
+            rows.append({"method": method, "base": base, "op": level[0], "level": level[1]})
+    sweep = pd.DataFrame(rows, columns=["method", "base", "op", "level"])
+    bases = list(dict.fromkeys(sweep.base))
+    palette = dict(zip(bases, sns.color_palette("tab10", n_colors=max(10, len(bases)))))
+    fig, axes = _panels(len(spec.tasks))
+    for ax, task in zip(axes, spec.tasks):
+        sel = finals[finals.task == task].merge(sweep, on="method")
+        if sel.empty:
+            _no_data(ax, "corrupted-mask runs")
+        for base in bases:
+            means = _run_means(sel[sel.base == base], "final").merge(sweep, on="method")
+            means = means.sort_values("level")
+            if means.empty:
+                continue
+            name = {"sd-approx": "selective L2 (SD)", "naive-l2": "naive L2"}.get(base, labels.method_label(base))
+            ax.errorbar(means.level, means["mean"], yerr=means["sem"].fillna(0), marker="o",
+                        capsize=3, color=palette[base], label=name)
+        for method in spec.methods:
+            if labels.mask_source(method) == "gt":
+                y, _ = stats.mean_sem(finals[(finals.task == task) & (finals.method == method)].final)
+                if not math.isnan(y):
+                    ax.axhline(y, linestyle="--", color="0.4", linewidth=1,
+                               label=f"{labels.method_label(method)} (clean GT)")
+        ops = sorted(set(sweep.op))
+        ax.set_xlabel(f"corruption level ({', '.join(ops)})" if ops else "corruption level")
+        ax.set_ylabel("final test return")
+        ax.set_title(labels.task_label(task), fontsize=10)
+    return _finish(fig, axes, spec)
+
+
+DRAW = {
+    "curves": draw_curves,
+    "iou-vs-return": draw_iou_vs_return,
+    "precision-recall": draw_precision_recall,
+    "test-iou-vs-return": draw_test_iou_vs_return,
+    "qualitative": draw_qualitative,
+    "noise-sweep": draw_noise_sweep,
+}

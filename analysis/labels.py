@@ -1,0 +1,84 @@
+"""Display names: `dmc/cartpole-swingup` -> "Cartpole Swingup", `sd-approx@persam-1` ->
+"SD^PerSAM_1" (Markdown/plots) or "SD$^{\\textrm{PerSAM}}_{1}$" (LaTeX), as in the paper."""
+from __future__ import annotations
+
+import functools
+import re
+from pathlib import Path
+
+import yaml
+
+METHODS_FILE = Path(__file__).resolve().parent.parent / "configs" / "methods.yaml"
+
+_BASE = {
+    "dreamer": "Dreamer",
+    "dreamer-star": "Dreamer*",
+    "sd-gt": "SD^GT",
+    "sd-gt-ground": "SD^GT (+ground)",
+    "as-input": "As Input",
+    "naive-l2": "Naive L2",
+    "no-sg": "No SG",
+}
+_BASE_TEX = {
+    "dreamer": "Dreamer",
+    "dreamer-star": "Dreamer*",
+    "sd-gt": r"SD$^{\textrm{GT}}$",
+    "sd-gt-ground": r"SD$^{\textrm{GT}}$ (+ground)",
+    "as-input": "As Input",
+    "naive-l2": r"Naive $L_2$",
+    "no-sg": "No SG",
+}
+_MODEL = {"persam": "PerSAM", "segformer": "SegFormer"}
+
+
+def task_label(task: str) -> str:
+    domain, _, name = task.partition("/")
+    words = name.replace("-", " ").title()
+    return words if domain == "dmc" else f"MW {words}"
+
+
+def _spec_parts(spec: str) -> tuple[str, str | None]:
+    """`persam-1` -> ("PerSAM", "1"); `corrupt-drop0.3` -> ("corrupt-drop0.3", None)."""
+    if m := re.fullmatch(r"([a-z]+)-([0-9]+)", spec):
+        return _MODEL.get(m[1], m[1]), m[2]
+    return spec, None
+
+
+def method_label(method: str) -> str:
+    base, _, spec = method.partition("@")
+    if base == "sd-approx":
+        model, n = _spec_parts(spec or "segformer-5")
+        return f"SD^{model}_{n}" if n else f"SD^{model}"
+    label = _BASE.get(base, base)
+    if spec:
+        model, n = _spec_parts(spec)
+        label += f" ({model}_{n})" if n else f" ({model})"
+    return label
+
+
+def method_label_tex(method: str) -> str:
+    base, _, spec = method.partition("@")
+    if base == "sd-approx":
+        model, n = _spec_parts(spec or "segformer-5")
+        sub = f"_{{{n}}}" if n else ""
+        return rf"SD$^{{\textrm{{{tex_escape(model)}}}}}{sub}$"
+    label = _BASE_TEX.get(base, tex_escape(base))
+    if spec:
+        model, n = _spec_parts(spec)
+        label += rf" ($\textrm{{{tex_escape(model)}}}_{{{n}}}$)" if n else f" ({tex_escape(model)})"
+    return label
+
+
+def tex_escape(text: str) -> str:
+    return re.sub(r"([&%$#_{}])", r"\\\1", str(text))
+
+
+@functools.lru_cache(maxsize=None)
+def _method_table() -> dict:
+    return yaml.safe_load(METHODS_FILE.read_text()) or {}
+
+
+def mask_source(method: str) -> str | None:
+    """none | gt | model for methods of configs/methods.yaml; None for baselines."""
+    entry = _method_table().get(method.partition("@")[0])
+    return entry["mask_source"] if entry else None

@@ -1,0 +1,68 @@
+"""What the Snakemake rules run (workflow/scripts/*.py are thin wrappers around these),
+as plain functions of plain data so the tests call them without Snakemake.
+
+`params` is the dict the rule passes (see workflow/rules/analysis.smk `analysis_params`):
+runs (records: task, method, seed, dir), spec (the table/figure entry of the study),
+methods, tasks, profile, description, budget (lines), analysis (final_fraction,
+bootstrap_reps, confidence, seed).
+"""
+from __future__ import annotations
+
+from analysis import atomic, stats, tables
+from analysis.aggregate import load_runs
+
+
+def make_aggregate(records, analysis: dict, out: dict) -> None:
+    """out: evals, episodes, metrics, runs -> CSV paths (one tidy table each)."""
+    from analysis.figures import training_iou
+
+    data = load_runs(records)
+    finals = stats.final_scores(data.evals, analysis["final_fraction"])
+    runs = finals.merge(training_iou(data), on=["task", "method", "seed"], how="left")
+    runs = runs.rename(columns={"iou": "train_iou"})
+    for name, frame in (("evals", data.evals), ("episodes", data.episodes),
+                        ("metrics", data.metrics), ("runs", runs)):
+        atomic.write_csv(out[name], frame)
+
+
+def make_table(params: dict, out: dict) -> tables.Table:
+    """out: md, tex, csv, html -> paths."""
+    analysis, spec = params["analysis"], params["spec"]
+    data = load_runs(params["runs"])
+    finals = stats.final_scores(data.evals, analysis["final_fraction"])
+    summary = stats.summarize(finals, reps=analysis["bootstrap_reps"],
+                              confidence=analysis["confidence"], seed=analysis["seed"])
+    notes = tables.standard_notes(
+        fraction=analysis["final_fraction"], profile=params["profile"],
+        description=params["description"], budget=params["budget"],
+        n_seeds=summary["n_seeds"].tolist() or [0])
+    table = tables.build_table(summary, title=spec["title"], methods=params["methods"],
+                               tasks=params["tasks"], reference_columns=spec.get("reference", False),
+                               notes=notes)
+    atomic.write_text(out["md"], tables.to_markdown(table))
+    atomic.write_text(out["tex"], tables.to_latex(table))
+    atomic.write_csv(out["csv"], tables.to_frame(table))
+    atomic.write_text(out["html"], tables.to_html(table))
+    return table
+
+
+def make_figure(params: dict, out_stem: str):
+    """Writes out_stem.png and out_stem.pdf."""
+    from analysis import figures
+
+    spec = params["spec"]
+    data = load_runs(params["runs"])
+    fig_spec = figures.FigureSpec(
+        kind=spec["kind"], title=spec.get("title", params.get("name", spec["kind"])),
+        methods=params["methods"], tasks=params["tasks"],
+        final_fraction=params["analysis"]["final_fraction"],
+        footnote=f"study profile {params['profile']}: " + "; ".join(params["budget"]),
+        run_dirs={(r["task"], r["method"], r["seed"]): r["dir"] for r in params["runs"]})
+    return figures.render(data, fig_spec, out_stem)
+
+
+def make_mask_quality(csv_paths, out: dict, *, profile: str) -> None:
+    """out: md, csv, html -> paths."""
+    from analysis import mask_quality
+
+    mask_quality.write(mask_quality.load(csv_paths), out, profile=profile)

@@ -1,0 +1,305 @@
+"""Study configs: load a profile, validate it, expand it into runs.
+
+A study (configs/study/<profile>.yaml, schema workflow/schemas/study.schema.yaml) names
+experiments (tasks x methods x seeds with a budget), tables and figures. The Snakefile
+calls `load_study(config)`; everything it schedules comes from the returned `Study`.
+
+Which profile: `--config profile=NAME` (default `quick`). Any other top-level key given
+with `--config KEY=VALUE` or `--configfile FILE` replaces the profile's key (shallow:
+`--config seeds=[0]` replaces the seed list; `run` would be replaced as a whole).
+
+Every problem is a `sd.errors.UserError` with one line that names the bad value and the
+valid ones (the Snakefile prints it and stops before building the DAG).
+"""
+from __future__ import annotations
+
+import copy
+import functools
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from analysis import paths
+from sd.errors import UserError, unknown
+from sd.masks.base import FITTED_KINDS, MaskSpec, parse_spec
+
+REPO = Path(__file__).resolve().parent.parent
+PROFILES_DIR = REPO / "configs" / "study"
+SCHEMA = REPO / "workflow" / "schemas" / "study.schema.yaml"
+BASELINES_DIR = REPO / "baselines"
+DEFAULT_PROFILE = "quick"
+# Mask models `sd masks fit --model` knows (the MODEL of a MODEL-N spec).
+FIT_MODELS = FITTED_KINDS
+# Snakemake's own config keys that are not part of a study.
+_NOT_STUDY = {"profile"}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One training run: (task, method, seed) with its settings."""
+    task: str
+    method: str
+    seed: int
+    settings: dict = field(hash=False, compare=False)     # the `run` keys of the schema
+    experiments: tuple = field(default=(), hash=False, compare=False)
+    baseline: bool = False
+    mask: MaskSpec | None = None                           # the @SPEC, if any
+    mask_seed: int | None = None                           # seed of the fitted mask model
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        return self.task, self.method, self.seed
+
+    @property
+    def dir(self) -> str:
+        return paths.run_dir(self.task, self.method, self.seed)
+
+    @property
+    def done(self) -> str:
+        return f"{self.dir}/{paths.DONE}"
+
+    @property
+    def mask_model_dir(self) -> str | None:
+        if self.mask is None or self.mask.kind not in FITTED_KINDS:
+            return None
+        return paths.mask_model_dir(self.task, self.mask.kind, self.mask.n_examples, self.mask_seed)
+
+    def record(self) -> dict:
+        """Plain dict for Snakemake params / analysis scripts."""
+        return {"task": self.task, "method": self.method, "seed": self.seed, "dir": self.dir}
+
+
+@dataclass
+class Study:
+    profile: str
+    config: dict                      # validated, with schema defaults filled in
+    runs: dict                        # (task, method, seed) -> Run, in config order
+
+    @property
+    def experiments(self) -> dict:
+        return self.config["experiments"]
+
+    @property
+    def tables(self) -> dict:
+        return self.config["tables"]
+
+    @property
+    def figures(self) -> dict:
+        return self.config["figures"]
+
+    @property
+    def baselines(self) -> list[str]:
+        return self.config["baselines"]
+
+    def select(self, experiments, methods=None, tasks=None) -> list[Run]:
+        """Runs of `experiments`, optionally only `methods` / `tasks`, in config order."""
+        wanted = set(experiments)
+        return [r for r in self.runs.values()
+                if wanted & set(r.experiments)
+                and (methods is None or r.method in methods)
+                and (tasks is None or r.task in tasks)]
+
+    def output_runs(self, spec: dict) -> list[Run]:
+        """The runs a table or figure spec needs."""
+        return self.select(spec["experiments"], spec.get("methods"), spec.get("tasks"))
+
+    def mask_fits(self) -> list[tuple[str, str, int, int]]:
+        """(task, model, n_examples, seed) of every fitted mask model a run needs."""
+        fits = {(r.task, r.mask.kind, r.mask.n_examples, r.mask_seed)
+                for r in self.runs.values() if r.mask_model_dir}
+        return sorted(fits)
+
+    def mask_sources(self) -> list[tuple[str, str, int]]:
+        """(task, spec, seed) of every mask source a run uses (fitted or corrupted GT),
+        for `sd masks eval`. Corrupted GT has no fitted model; it is evaluated with the
+        study's mask seed (0 when that is "run")."""
+        seed = self.config["masks"]["seed"]
+        sources = set()
+        for r in self.runs.values():
+            if r.mask is not None:
+                sources.add((r.task, r.mask.text, r.mask_seed if r.mask_model_dir else
+                             (0 if seed == "run" else seed)))
+        return sorted(sources)
+
+    def mask_eval_csv(self, task: str, spec: str, seed: int) -> str:
+        return f"{paths.RESULTS}/masks/{paths.task_slug(task)}/{spec}/seed{seed}/eval.csv"
+
+    def budget_lines(self, experiments) -> list[str]:
+        """One line per experiment: what budget produced its runs (printed under tables)."""
+        lines = []
+        for name in experiments:
+            exp = self.experiments[name]
+            s = {**self.config["run"], **exp.get("run", {})}
+            seeds = exp.get("seeds", self.config["seeds"])
+            lines.append(
+                f"{name}: {s['steps']:,} env steps per run, model size {s['size']}, "
+                f"train ratio {s['train_ratio']:g}, eval every {s['eval_every']:,} steps x "
+                f"{s['eval_episodes']} episodes, render {s['render_quality']}, "
+                f"seeds {', '.join(map(str, seeds))}")
+        return lines
+
+
+def profile_names() -> list[str]:
+    return sorted(p.stem for p in PROFILES_DIR.glob("*.yaml"))
+
+
+def baseline_names(baselines_dir: Path = BASELINES_DIR) -> list[str]:
+    """Folders under baselines/ that hold a rules.smk."""
+    return sorted(p.parent.name for p in Path(baselines_dir).glob("*/rules.smk"))
+
+
+def known_tasks() -> list[str]:
+    # The task table alone (YAML), not the simulators: the Snakefile stays quick to parse.
+    from sd.envs.tasks import task_names
+    return task_names()
+
+
+def load_study(config: dict, *, tasks=None, baselines_dir: Path = BASELINES_DIR) -> Study:
+    """Snakemake `config` -> validated, expanded Study (UserError on any problem)."""
+    profile = config.get("profile", DEFAULT_PROFILE)
+    where = f"configs/study/{profile}.yaml"
+    if profile not in profile_names():
+        raise unknown("study profile", profile, profile_names())
+    try:
+        study = yaml.safe_load((PROFILES_DIR / f"{profile}.yaml").read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise UserError(f"{where}: malformed YAML: {str(exc).splitlines()[0]}") from None
+    overrides = {k: copy.deepcopy(v) for k, v in config.items() if k not in _NOT_STUDY}
+    if overrides:
+        where += f" with --config/--configfile keys {', '.join(sorted(overrides))}"
+    study.update(overrides)
+    study["profile"] = profile
+    validate_schema(study, where)
+    tasks = sorted(tasks) if tasks is not None else known_tasks()
+    _check_names(study, tasks, where, baselines_dir)
+    return Study(profile=profile, config=study, runs=_expand_runs(study, where))
+
+
+def validate_schema(study: dict, where: str) -> None:
+    """Snakemake's `validate` (fills schema defaults), its error turned into one line."""
+    import jsonschema
+    from snakemake.exceptions import WorkflowError
+    from snakemake.utils import validate
+
+    try:
+        validate(study, str(SCHEMA))
+    except WorkflowError as exc:
+        # Snakemake flattens the jsonschema error into a long text; the error itself is
+        # the context of the WorkflowError (raised inside its `except`).
+        cause = exc.__context__
+        if not isinstance(cause, jsonschema.ValidationError):
+            raise UserError(f"{where}: {str(exc).splitlines()[0]}") from None
+        raise UserError(f"{where}: {_one_line(cause)}") from None
+
+
+def _one_line(error) -> str:
+    """A jsonschema ValidationError -> 'at experiments.dmc: unknown key 'sed'; valid: ...'."""
+    at = ".".join(map(str, error.absolute_path)) or "top level"
+    schema, value = error.schema, error.instance
+    if error.validator == "additionalProperties" and "properties" in schema:
+        extra = sorted(set(value) - set(schema["properties"]))
+        return (f"at {at}: unknown key {extra[0]!r}; valid: "
+                f"{', '.join(sorted(schema['properties']))}")
+    if error.validator == "enum":
+        return f"at {at}: bad value {value!r}; valid: {', '.join(map(str, error.validator_value))}"
+    if error.validator == "required":
+        missing = [k for k in error.validator_value if k not in value]
+        return f"at {at}: missing key {missing[0]!r} (required: {', '.join(error.validator_value)})"
+    if error.validator == "anyOf":
+        options = [repr(o["const"]) if "const" in o else f"{o.get('type', 'a value')}"
+                   + (f" >= {o['minimum']}" if "minimum" in o else "") for o in error.validator_value]
+        return f"at {at}: bad value {value!r}; valid: {' or '.join(options)}"
+    if error.validator == "pattern":
+        return f"at {at}: bad name {value!r}: use lower-case letters, digits and '-'"
+    return f"at {at}: {error.message.splitlines()[0]}"
+
+
+def _check_names(study: dict, tasks, where: str, baselines_dir: Path) -> None:
+    available = baseline_names(baselines_dir)
+    for name in study["baselines"]:
+        if name not in available:
+            raise UserError(f"{where}: at baselines: unknown baseline {name!r}; valid "
+                            f"(folders under baselines/ with a rules.smk): {', '.join(available) or 'none'}")
+    methods = _method_names()
+    for name in study["baselines"]:
+        if name in methods:
+            raise UserError(f"{where}: baseline {name!r} has the name of a method in configs/methods.yaml")
+    for exp_name, exp in study["experiments"].items():
+        at = f"at experiments.{exp_name}"
+        for task in exp["tasks"]:
+            if task not in tasks:
+                raise UserError(f"{where}: {at}.tasks: " + str(unknown("task", task, tasks)))
+        for method in exp["methods"]:
+            try:
+                method_mask_spec(method, study["baselines"])
+            except UserError as exc:
+                raise UserError(f"{where}: {at}.methods: {exc}") from None
+    for kind in ("tables", "figures"):
+        for out_name, spec in study[kind].items():
+            at = f"at {kind}.{out_name}"
+            for exp_name in spec["experiments"]:
+                if exp_name not in study["experiments"]:
+                    raise UserError(f"{where}: {at}.experiments: "
+                                    + str(unknown("experiment", exp_name, study["experiments"])))
+            exps = [study["experiments"][e] for e in spec["experiments"]]
+            for key in ("methods", "tasks"):
+                offered = {x for e in exps for x in e[key]}
+                for item in spec.get(key, ()):
+                    if item not in offered:
+                        raise UserError(f"{where}: {at}.{key}: {item!r} is not in its experiments; "
+                                        f"valid: {', '.join(sorted(offered))}")
+
+
+@functools.lru_cache(maxsize=None)
+def _method_names() -> tuple[str, ...]:
+    from sd.method import method_names
+    return tuple(method_names())
+
+
+def method_mask_spec(method: str, baselines=()) -> MaskSpec | None:
+    """Check a method name; return its mask-model spec (None for baselines and methods
+    without a mask model). UserError names the bad part and the valid choices."""
+    from sd.method import load_method
+
+    if method in baselines:
+        return None
+    base = method.partition("@")[0]
+    if base not in _method_names():
+        raise unknown("method", method, [*_method_names(), *baselines])
+    spec = load_method(method)  # raises UserError for a @SPEC on a method without masks
+    if spec.mask_source != "model":
+        return None
+    try:
+        return parse_spec(spec.mask_model)
+    except UserError as exc:
+        raise UserError(f"method {method!r}: {exc}") from None
+
+
+def _expand_runs(study: dict, where: str) -> dict:
+    runs: dict = {}
+    mask_seed = study["masks"]["seed"]
+    for exp_name, exp in study["experiments"].items():
+        settings = {**study["run"], **exp.get("run", {})}
+        for task in exp["tasks"]:
+            for method in exp["methods"]:
+                for seed in exp.get("seeds", study["seeds"]):
+                    key = (task, method, seed)
+                    if key in runs:
+                        old = runs[key]
+                        if old.settings != settings:
+                            diff = sorted(k for k in {*settings, *old.settings}
+                                          if settings.get(k) != old.settings.get(k))
+                            raise UserError(
+                                f"{where}: run {task} {method} seed {seed} is in experiments "
+                                f"{old.experiments[0]} and {exp_name} with different settings "
+                                f"({', '.join(diff)}); give them the same budget")
+                        runs[key] = Run(**{**old.__dict__, "experiments": (*old.experiments, exp_name)})
+                        continue
+                    mask = method_mask_spec(method, study["baselines"])
+                    runs[key] = Run(
+                        task=task, method=method, seed=seed, settings=settings,
+                        experiments=(exp_name,), baseline=method in study["baselines"],
+                        mask=mask, mask_seed=(seed if mask_seed == "run" else mask_seed)
+                        if mask is not None and mask.kind in FITTED_KINDS else None)
+    return runs

@@ -1,0 +1,68 @@
+# Smoke test: the whole DAG (mask examples, mask fit, training, a baseline, aggregation,
+# every table and figure kind) on a tiny budget. CI runs it through pytest
+# (tests/test_pipeline_smoke.py); it must finish in under 5 minutes on 2 cores.
+# Its numbers mean nothing.
+description: >-
+  smoke profile: a few hundred env steps per run to exercise the pipeline; the numbers
+  mean nothing
+seeds: [0, 1]
+run:
+  size: tiny
+  steps: 400
+  eval_every: 200
+  eval_episodes: 2
+  train_ratio: 16
+  render_quality: fast
+  prefill: 100
+  set:
+    episode_limit: 100   # agent steps per episode (DMC's own is 500 = 1000 env steps)
+    log_every: 100       # metrics rows every 100 env steps
+    agent.batch_size: 4  # replay batches of 4 x 16 steps: ~37 updates in 400 env steps
+    agent.batch_length: 16
+train_threads: 1
+masks:
+  seed: 0
+  segformer_steps: 20
+  eval_frames: 20
+baselines: [random]
+analysis:
+  bootstrap_reps: 200
+experiments:
+  dmc:
+    tasks: [dmc/cartpole-swingup]
+    methods: [dreamer, sd-gt, sd-approx@segformer-2, random]
+  noise:
+    tasks: [dmc/cartpole-swingup]
+    methods: [sd-approx@corrupt-drop0.3, naive-l2@corrupt-drop0.3]
+tables:
+  final-dmc:
+    title: Final test return (smoke)
+    experiments: [dmc]
+  ablation:
+    title: Selective vs naive L2 on corrupted masks (smoke), beside the paper's numbers
+    experiments: [noise]
+    reference: true
+figures:
+  dmc-curves:
+    kind: curves
+    title: Test return (smoke)
+    experiments: [dmc, noise]
+  iou-vs-return:
+    kind: iou-vs-return
+    experiments: [dmc, noise]
+    methods: [sd-gt, sd-approx@segformer-2, sd-approx@corrupt-drop0.3]
+  selective-vs-naive:
+    kind: precision-recall
+    experiments: [noise]
+    methods: [sd-approx@corrupt-drop0.3, naive-l2@corrupt-drop0.3]
+  test-iou-vs-return:
+    kind: test-iou-vs-return
+    experiments: [dmc]
+    methods: [sd-approx@segformer-2]
+  qualitative:
+    kind: qualitative
+    experiments: [dmc]
+    methods: [sd-gt, sd-approx@segformer-2]
+  mask-noise:
+    kind: noise-sweep
+    experiments: [noise]

@@ -1,0 +1,8 @@
+# Workflow profile Snakemake picks up by itself (it looks for profiles/default/ beside
+# the Snakefile); command-line flags win. Local runs on a laptop or CI machine.
+# A run interrupted half-way leaves no `done`, so Snakemake reruns it (and `sd train`
+# resumes from its checkpoint); other half-written outputs are rerun, not kept.
+rerun-incomplete: true
+# Show a failing job's log (the tqdm progress of `sd train` lives there).
+show-failed-logs: true
+printshellcmds: false

@@ -1,0 +1,111 @@
+"""Figures drawn from the hand-made run logs of tests/data/runs: the right panels, lines
+and points, at the values the logs were made with; PNG + PDF written atomically."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis import figures, labels, pipeline
+from analysis.aggregate import discover_runs, load_runs
+
+DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
+TASKS = ["dmc/cartpole-swingup", "dmc/reacher-easy"]
+NOISE = ["sd-approx@corrupt-drop0.1", "sd-approx@corrupt-drop0.3",
+         "naive-l2@corrupt-drop0.1", "naive-l2@corrupt-drop0.3", "sd-gt"]
+
+
+@pytest.fixture(scope="module")
+def data():
+    return load_runs(discover_runs(DATA_RUNS))
+
+
+def spec(kind, methods, tasks=TASKS):
+    return figures.FigureSpec(kind=kind, title=kind, methods=methods, tasks=tasks,
+                              run_dirs={(r["task"], r["method"], r["seed"]): r["dir"]
+                                        for r in discover_runs(DATA_RUNS)})
+
+
+def visible(fig):
+    return [ax for ax in fig.axes if ax.get_visible()]
+
+
+def legend_names(fig):
+    return [t.get_text() for legend in fig.legends for t in legend.get_texts()]
+
+
+def test_curves_one_panel_per_task_one_line_per_method(data):
+    methods = ["dreamer", "sd-gt", "sd-approx@persam-1"]
+    fig = figures.draw_curves(data, spec("curves", methods))
+    axes = visible(fig)
+    assert [ax.get_title() for ax in axes] == ["Cartpole Swingup", "Reacher Easy"]
+    assert legend_names(fig) == [labels.method_label(m) for m in methods]
+    # the mean curve of sd-gt on cartpole ends at the mean of 905, 805, 705 = 805
+    ends = sorted(line.get_ydata()[-1] for line in axes[0].get_lines() if len(line.get_ydata()))
+    assert pytest.approx(805.0) in ends
+
+
+def test_iou_vs_return_places_means(data):
+    fig = figures.draw_iou_vs_return(data, spec("iou-vs-return", ["sd-gt", "sd-approx@persam-1"]))
+    ax = visible(fig)[0]
+    points = {(round(float(line.get_xdata()[0]), 3), round(float(line.get_ydata()[0]), 3))
+              for line in ax.get_lines() if len(line.get_xdata()) == 1}
+    assert (1.0, 800.0) in points and (0.8, 650.0) in points
+
+
+def test_noise_sweep_lines(data):
+    fig = figures.draw_noise_sweep(data, spec("noise-sweep", NOISE, ["dmc/cartpole-swingup"]))
+    ax = visible(fig)[0]
+    lines = {tuple(np.round(np.asarray(line.get_ydata(), float), 3)) for line in ax.get_lines()
+             if len(line.get_ydata()) == 2}
+    assert (650.0, 600.0) in lines          # selective: finals 640/660, 580/620
+    assert (580.0, 320.0) in lines          # naive: 560/600, 300/340
+    assert "SD^GT (clean GT)" in legend_names(fig)
+    assert "drop" in ax.get_xlabel()
+
+
+def test_precision_recall_and_test_iou(data):
+    methods = ["sd-approx@persam-1", "naive-l2@persam-1"]
+    fig = figures.draw_precision_recall(data, spec("precision-recall", methods, ["dmc/cartpole-swingup"]))
+    assert [ax.get_title() for ax in visible(fig)] == ["Cartpole Swingup: precision",
+                                                        "Cartpole Swingup: recall"]
+    assert "SD decoder (SD^PerSAM_1)" in legend_names(fig)
+    fig = figures.draw_test_iou_vs_return(data, spec("test-iou-vs-return", methods))
+    offsets = visible(fig)[0].collections[0].get_offsets()
+    # final window = last 2 evaluations x 3 episodes x seeds; IoUs 0.75 / 0.8 / 0.85
+    assert set(np.round(offsets[:, 0], 2)) == {0.75, 0.8, 0.85}
+
+
+def test_training_iou(data):
+    iou = figures.training_iou(data).set_index(["task", "method", "seed"])["iou"]
+    assert iou[("dmc/reacher-easy", "sd-gt", 2)] == 1.0
+    assert iou[("dmc/cartpole-swingup", "naive-l2@corrupt-drop0.3", 0)] == pytest.approx(0.7)
+    assert np.isnan(iou[("dmc/reacher-easy", "dreamer", 1)])
+
+
+def test_corruption_level():
+    assert figures.corruption_level("naive-l2@corrupt-drop0.3") == ("drop", 0.3)
+    assert figures.corruption_level("sd-approx@persam-1") is None
+    assert figures.corruption_level("sd-approx@corrupt-drop0.2+erode1") is None
+
+
+@pytest.mark.parametrize("kind, methods", [
+    ("curves", ["dreamer", "sd-gt"]), ("qualitative", ["sd-gt", "sd-approx@persam-1"]),
+    ("noise-sweep", NOISE)])
+def test_make_figure_writes_png_and_pdf(tmp_path, kind, methods):
+    params = {"runs": discover_runs(DATA_RUNS), "spec": {"kind": kind, "title": f"A {kind}"},
+              "methods": methods, "tasks": TASKS, "profile": "test", "description": "",
+              "budget": ["x: 19,000 env steps per run"], "analysis": {"final_fraction": 0.1}}
+    pipeline.make_figure(params, str(tmp_path / kind))
+    png, pdf = tmp_path / f"{kind}.png", tmp_path / f"{kind}.pdf"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and pdf.read_bytes()[:5] == b"%PDF-"
+    import matplotlib.image
+    height, width = matplotlib.image.imread(png).shape[:2]
+    assert height > 200 and width > 300
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{kind}.pdf", f"{kind}.png"]
+
+
+def test_qualitative_shows_the_latest_frame_of_each_run(data):
+    fig = figures.draw_qualitative(data, spec("qualitative", ["sd-gt", "sd-approx@persam-1"]))
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles[0] == "Cartpole Swingup - SD^GT (seed 0, step00019000)"
+    assert len(titles) == 4

@@ -1,0 +1,93 @@
+"""Tables (Markdown, LaTeX, CSV, HTML) and the aggregate CSVs from the hand-made run logs
+of tests/data/runs, whose final returns are known exactly (tests/data/make_runs.py)."""
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from analysis import pipeline, stats, tables
+from analysis.aggregate import discover_runs, load_runs
+
+DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
+TASKS = ["dmc/cartpole-swingup", "dmc/reacher-easy"]
+ANALYSIS = {"final_fraction": 0.1, "bootstrap_reps": 200, "confidence": 0.95, "seed": 0}
+
+
+@pytest.fixture(scope="module")
+def summary():
+    data = load_runs(discover_runs(DATA_RUNS))
+    return stats.summarize(stats.final_scores(data.evals, 0.1), reps=200)
+
+
+def make(summary, methods, reference=False):
+    return tables.build_table(summary, title="T", methods=methods, tasks=TASKS,
+                              reference_columns=reference, notes=["a note"])
+
+
+def test_cells_bold_and_missing(summary):
+    table = make(summary, ["dreamer", "sd-gt", "sd-approx@persam-1", "no-sg@persam-1"])
+    md = tables.to_markdown(table)
+    lines = md.splitlines()
+    cartpole = next(line for line in lines if line.startswith("| Cartpole Swingup |"))
+    # mean +- SEM with the paper's rounding; the best mean of the row in bold
+    assert cartpole == "| Cartpole Swingup | 200 ± 58 | **800 ± 58** | 650 ± 29 | – |"
+    reacher = next(line for line in lines if line.startswith("| Reacher Easy |"))
+    assert "70.0 ± 11.5" in reacher and "**910 ± 6**" in reacher
+    assert "| 400 |" in reacher                    # one seed: no SEM
+    # the IQM table: one seed gives no interval
+    iqm = md.split("IQM [95% CI]")[1]
+    assert "**800 [" in iqm and "| – |" in iqm
+    assert "- a note" in md
+
+
+def test_reference_columns_are_the_papers(summary):
+    table = make(summary, ["sd-approx@persam-1", "naive-l2@persam-1"], reference=True)
+    md = tables.to_markdown(table)
+    header = md.splitlines()[2]
+    assert "SD^PerSAM_1 (paper)" in header and "Naive L2 (PerSAM_1) (paper)" in header
+    cartpole = next(line for line in md.splitlines() if line.startswith("| Cartpole Swingup |"))
+    # ours: 650 +- 29 beats 525 +- 25; paper: 730 +- 75 beats 719 +- 62 (bold per group)
+    assert cartpole == "| Cartpole Swingup | **650 ± 29** | 525 ± 25 | **730 ± 75** | 719 ± 62 |"
+    assert any("numbers the paper reports" in n for n in table.notes)
+
+
+def test_latex_and_csv(summary):
+    table = make(summary, ["dreamer", "sd-gt"], reference=True)
+    tex = tables.to_latex(table)
+    assert r"\textbf{800 $\pm$ 58}" in tex and r"SD$^{\textrm{GT}}$" in tex
+    assert tex.count(r"\begin{tabular}") == 2 and tex.count("{") == tex.count("}")
+    frame = tables.to_frame(table)
+    row = frame[(frame.task == "dmc/cartpole-swingup") & (frame.method == "sd-gt")].iloc[0]
+    assert row["mean"] == pytest.approx(800) and row["sem"] == pytest.approx(100 / math.sqrt(3))
+    assert bool(row["best"]) and row["n_seeds"] == 3 and row["source"] == "ours"
+    assert set(frame.source) == {"ours"}         # no paper numbers for dreamer / sd-gt
+
+
+def test_make_table_writes_every_format(tmp_path):
+    params = {"runs": discover_runs(DATA_RUNS), "spec": {"title": "Ablation", "reference": True},
+              "methods": ["sd-approx@persam-1", "naive-l2@persam-1"], "tasks": TASKS,
+              "profile": "test", "description": "hand-made logs",
+              "budget": ["abl: 19,000 env steps per run"], "analysis": ANALYSIS}
+    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    pipeline.make_table(params, out)
+    md = out["md"].read_text()
+    assert md.startswith("# Ablation")
+    assert "last 10% of evaluations" in md and "study profile test" in md
+    assert "abl: 19,000 env steps per run" in md
+    assert "<b>650 ± 29</b>" in out["html"].read_text()
+    frame = pd.read_csv(out["csv"])
+    assert len(frame) == 2 * 2 + 2 * 2            # tasks x (ours + paper columns)
+    assert not list(tmp_path.glob(".*tmp*"))      # no temp files left behind
+
+
+def test_aggregate_csvs(tmp_path):
+    out = {name: tmp_path / f"{name}.csv" for name in ("evals", "episodes", "metrics", "runs")}
+    pipeline.make_aggregate(discover_runs(DATA_RUNS), ANALYSIS, out)
+    runs = pd.read_csv(out["runs"])
+    assert len(runs) == 29
+    iou = runs.set_index(["task", "method", "seed"])["train_iou"]
+    assert iou[("dmc/cartpole-swingup", "sd-gt", 0)] == 1.0          # GT masks
+    assert iou[("dmc/cartpole-swingup", "sd-approx@persam-1", 1)] == pytest.approx(0.8)
+    assert math.isnan(iou[("dmc/cartpole-swingup", "dreamer", 0)])   # no mask at all
+    assert len(pd.read_csv(out["evals"])) == 29 * 20

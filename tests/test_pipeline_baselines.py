@@ -1,0 +1,102 @@
+"""Adding a baseline as a rule (baselines/README.md): a throwaway folder under baselines/
+with a rules.smk and its code, enabled by listing it in the study, appears in the DAG and
+its runs reach the tables, with no edit anywhere else."""
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+WORKFLOW_PARTS = ("Snakefile", "workflow", "configs", "analysis", "baselines", "profiles")
+
+RULES = '''
+# A throwaway baseline for the tests: "trains" by writing a constant return per seed.
+THROWAWAY_RUN = baseline_file("throwaway", "fake_run.py")
+
+
+rule baseline_throwaway:
+    output:
+        done=RESULTS + "/runs/{task}/throwaway/seed{seed}/" + paths.DONE,
+    params:
+        steps=lambda wc: run_settings(wc, "throwaway")["steps"],
+        every=lambda wc: run_settings(wc, "throwaway")["eval_every"],
+    shell:
+        "{PYTHON} {THROWAWAY_RUN} {params.steps} {params.every} {wildcards.seed} {output.done}"
+'''
+FAKE_RUN = '''
+import json, os, sys
+from pathlib import Path
+steps, every, seed, done = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4])
+rows = [{"step": s, "return_mean": 42.0 + seed, "returns": [42.0 + seed]} for s in range(0, steps + 1, every)]
+(done.parent / "eval.jsonl").write_text("".join(json.dumps(r) + "\\n" for r in rows))
+tmp = done.with_name(".done.tmp")
+tmp.write_text(json.dumps({"evaluations": len(rows)}))
+os.replace(tmp, done)
+'''
+
+
+@pytest.fixture
+def workflow_copy(tmp_path):
+    """The workflow's files in a temporary folder, plus baselines/throwaway/."""
+    repo = tmp_path / "repo"
+    for part in WORKFLOW_PARTS:
+        src = REPO / part
+        if src.is_dir():
+            shutil.copytree(src, repo / part, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            repo.mkdir(exist_ok=True)
+            shutil.copy(src, repo / part)
+    folder = repo / "baselines" / "throwaway"
+    folder.mkdir()
+    (folder / "rules.smk").write_text(textwrap.dedent(RULES))
+    (folder / "fake_run.py").write_text(textwrap.dedent(FAKE_RUN))
+    study = tmp_path / "study.yaml"
+    study.write_text(yaml.safe_dump({
+        "profile": "smoke", "baselines": ["throwaway"],
+        "experiments": {"b": {"tasks": ["dmc/cartpole-swingup"], "methods": ["throwaway"]}},
+        "tables": {"b": {"title": "Throwaway baseline", "experiments": ["b"]}}, "figures": {}}))
+    return repo, study
+
+
+def snakemake(repo, study, *args):
+    work = repo.parent / "work"
+    work.mkdir(exist_ok=True)
+    result = subprocess.run([str(SNAKEMAKE), "-s", str(repo / "Snakefile"), "-d", str(work),
+                             "--configfile", str(study), *args],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return work, result.stdout + result.stderr
+
+
+def test_throwaway_baseline_appears_in_the_dag(workflow_copy):
+    repo, study = workflow_copy
+    _, text = snakemake(repo, study, "-n", "tables")
+    assert text.count("rule baseline_throwaway:") == 2           # seeds 0 and 1
+    assert "results/runs/dmc-cartpole-swingup/throwaway/seed1/done" in text
+    assert "rule train:" not in text
+
+
+def test_unlisted_baseline_folder_is_not_used(workflow_copy):
+    repo, study = workflow_copy
+    config = yaml.safe_load(study.read_text())
+    config.update(baselines=[], experiments={"b": {"tasks": ["dmc/cartpole-swingup"], "methods": ["throwaway"]}})
+    study.write_text(yaml.safe_dump(config))
+    result = subprocess.run([str(SNAKEMAKE), "-s", str(repo / "Snakefile"), "-d", str(repo.parent),
+                             "-n", "--configfile", str(study)], capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert "unknown method 'throwaway'" in result.stderr
+
+
+@pytest.mark.slow
+def test_throwaway_baseline_reaches_the_table(workflow_copy):
+    repo, study = workflow_copy
+    work, _ = snakemake(repo, study, "-j2", "tables")
+    md = (work / "results/tables/b.md").read_text()
+    # seeds 0 and 1 return 42 and 43: mean 42.5, SEM 0.5
+    assert "| Cartpole Swingup | **42.5 ± 0.5** |" in md
+    assert "throwaway" in md.splitlines()[2]

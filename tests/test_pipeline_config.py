@@ -1,0 +1,113 @@
+"""Study configs (configs/study/*.yaml): every profile loads and says what it should; a typo
+in a task, method, key or value fails at once with one line naming it and the valid ones."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from analysis.study import load_study
+from sd.errors import UserError
+
+REPO = Path(__file__).resolve().parent.parent
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+
+DMC = ["dmc/cartpole-swingup", "dmc/cartpole-swingup-sparse", "dmc/cheetah-run",
+       "dmc/hopper-stand", "dmc/reacher-easy", "dmc/walker-run"]
+PAPER_DMC_METHODS = ["dreamer", "dreamer-star", "sd-gt", "sd-approx@persam-1",
+                     "sd-approx@segformer-5", "sd-approx@segformer-10", "as-input@persam-1",
+                     "naive-l2@persam-1", "no-sg@persam-1"]
+
+
+def test_paper_profile_is_the_papers_study():
+    study = load_study({"profile": "paper"})
+    run = study.config["run"]
+    assert (run["size"], run["steps"], run["render_quality"], run["eval_episodes"]) == ("s", 1_000_000, "default", 10)
+    assert study.config["seeds"] == [0, 1, 2, 3]
+    dmc = study.experiments["dmc"]
+    assert dmc["tasks"] == DMC and dmc["methods"] == PAPER_DMC_METHODS
+    budgets = {r.task: r.settings["steps"] for r in study.runs.values() if r.task.startswith("metaworld/")}
+    for name, steps in [("coffee-button", 30_000), ("drawer-close", 30_000), ("handle-press", 30_000),
+                        ("button-press-topdown", 100_000), ("door-open", 1_000_000),
+                        ("drawer-open", 1_000_000)]:
+        assert budgets[f"metaworld/{name}"] == budgets[f"metaworld/{name}-sparse"] == steps
+    prior = {r.method for r in study.runs.values() if "prior-knowledge" in r.experiments}
+    assert prior == {"sd-gt", "sd-gt-ground"}
+    assert study.tables["ablation"]["methods"] == ["sd-approx@persam-1", "as-input@persam-1", "naive-l2@persam-1"]
+    assert study.tables["no-sg"]["methods"] == ["sd-approx@persam-1", "no-sg@persam-1"]
+    assert {"precision-recall", "noise-sweep", "test-iou-vs-return", "qualitative", "curves",
+            "iou-vs-return"} <= {f["kind"] for f in study.figures.values()}
+    # sd-gt on cheetah is in the main and the prior-knowledge experiment: one run, not two
+    cheetah = study.runs[("dmc/cheetah-run", "sd-gt", 0)]
+    assert cheetah.experiments == ("dmc", "prior-knowledge", "mask-noise")
+    assert len(study.runs) == 6 * 9 * 4 + 4 + 12 * 4 * 4 + 2 * 6 * 4
+
+
+def test_quick_and_smoke_profiles():
+    quick = load_study({})                          # no profile named: quick
+    assert quick.profile == "quick" and quick.config["seeds"] == [0, 1]
+    assert quick.experiments["dmc"]["methods"] == ["dreamer", "sd-gt", "sd-approx@segformer-5"]
+    assert quick.mask_fits() == [("dmc/cartpole-swingup", "segformer", 5, 0),
+                                 ("dmc/reacher-easy", "segformer", 5, 0)]
+    smoke = load_study({"profile": "smoke"})
+    assert smoke.baselines == ["random"] and smoke.runs[("dmc/cartpole-swingup", "random", 1)].baseline
+    kinds = {r.mask.kind for r in smoke.runs.values() if r.mask}
+    assert kinds == {"segformer", "corrupt"}        # a fitted mask model and a corrupted source
+    assert smoke.config["analysis"]["final_fraction"] == 0.1   # schema default filled in
+
+
+def test_command_line_keys_override_the_profile():
+    study = load_study({"profile": "quick", "seeds": [3]})
+    assert {r.seed for r in study.runs.values()} == {3}
+    assert load_study({"profile": "quick", "masks": {"seed": "run"}}).runs[
+        ("dmc/reacher-easy", "sd-approx@segformer-5", 1)].mask_model_dir.endswith("segformer-5/seed1")
+
+
+def exp(**experiment):
+    return {"profile": "quick", "experiments": {"dmc": {"tasks": ["dmc/cheetah-run"], "methods": ["dreamer"], **experiment}}}
+
+
+@pytest.mark.parametrize("config, message", [
+    ({"profile": "quik"}, "unknown study profile 'quik'; valid: paper, quick, smoke"),
+    (exp(tasks=["dmc/cheetah-runn"]), "experiments.dmc.tasks: unknown task 'dmc/cheetah-runn'; valid: dmc/cartpole-swingup,"),
+    (exp(methods=["sd-aprox"]), "experiments.dmc.methods: unknown method 'sd-aprox'; valid: as-input, dreamer,"),
+    (exp(methods=["sd-gt@persam-1"]), "'sd-gt@persam-1' is not valid"),
+    (exp(methods=["sd-approx@persam-2"]), "PerSAM is one-shot"),
+    (exp(methods=["sd-approx@sam-1"]), "unknown mask model 'sam-1'"),
+    (exp(run={"stepz": 10}), "at experiments.dmc.run: unknown key 'stepz'; valid: device, eval_episodes, eval_every,"),
+    (exp(run={"size": "xl"}), "at experiments.dmc.run.size: bad value 'xl'; valid: tiny, xs, s"),
+    ({"profile": "quick", "seedz": [0]}, "at top level: unknown key 'seedz'; valid: analysis, baselines,"),
+    ({"profile": "quick", "seeds": [0, "one"]}, "at seeds.1: 'one' is not of type 'integer'"),
+    ({"profile": "quick", "masks": {"seed": "runs"}}, "at masks.seed: bad value 'runs'; valid: integer >= 0 or 'run'"),
+    ({"profile": "quick", "baselines": ["tia"]}, "unknown baseline 'tia'; valid (folders under baselines/ with a rules.smk): random"),
+    ({"profile": "quick", "figures": {"x": {"kind": "curve", "experiments": ["dmc"]}}},
+     "at figures.x.kind: bad value 'curve'; valid: curves, iou-vs-return,"),
+    ({"profile": "quick", "figures": {"x": {"kind": "curves", "experiments": ["dmcc"]}}},
+     "at figures.x.experiments: unknown experiment 'dmcc'; valid: dmc"),
+    ({"profile": "quick", "tables": {"t": {"title": "t", "experiments": ["dmc"], "methods": ["no-sg@persam-1"]}}},
+     "at tables.t.methods: 'no-sg@persam-1' is not in its experiments; valid:"),
+    ({"profile": "quick", "experiments": {"a": {"tasks": ["dmc/cheetah-run"], "methods": ["dreamer"]},
+                                          "b": {"tasks": ["dmc/cheetah-run"], "methods": ["dreamer"], "run": {"steps": 5}}},
+      "tables": {}, "figures": {}},
+     "run dmc/cheetah-run dreamer seed 0 is in experiments a and b with different settings (steps)"),
+])
+def test_bad_configs_fail_with_one_line(config, message):
+    with pytest.raises(UserError) as info:
+        load_study(config)
+    text = str(info.value)
+    assert message in text
+    assert "\n" not in text
+
+
+def test_snakemake_stops_with_the_one_line(tmp_path):
+    bad = tmp_path / "typo.yaml"
+    bad.write_text(yaml.safe_dump({"profile": "quick", "experiments": {
+        "dmc": {"tasks": ["dmc/walker-runn"], "methods": ["dreamer"]}}}))
+    result = subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path),
+                             "-n", "--configfile", str(bad)], capture_output=True, text=True, timeout=120)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert lines[-1].startswith("study config error: configs/study/quick.yaml with --config/--configfile keys experiments: "
+                                "at experiments.dmc.tasks: unknown task 'dmc/walker-runn'; valid: ")
+    assert "Traceback" not in result.stderr

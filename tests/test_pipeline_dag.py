@@ -1,0 +1,79 @@
+"""The Snakemake DAG, by dry runs (no training): a figure target pulls in only the runs
+it shows; a half-written run is not taken for a finished one; the SLURM profile plans
+the paper study with GPUs for training."""
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+
+
+def dry_run(workdir, *args, profile="quick", extra=()):
+    cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(workdir), "-n", *args,
+           "--config", f"profile={profile}", *extra]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result.stdout + result.stderr
+
+
+def planned(text):
+    """rule name -> list of its jobs' outputs, from a dry run's log."""
+    jobs = {}
+    for rule, outputs in re.findall(r"^(?:local)?rule (\S+):\n(?:    .*\n)*?    output: (.*)$", text, re.M):
+        jobs.setdefault(rule, []).append(outputs)
+    return jobs
+
+
+def test_one_figure_needs_only_its_runs(tmp_path):
+    jobs = planned(dry_run(tmp_path, "results/figures/iou-vs-return.png"))
+    assert set(jobs) == {"collect_mask_examples", "fit_mask_model", "train", "figure_iou_vs_return"}
+    trained = sorted(o.split("/")[3] for o in jobs["train"])
+    # quick profile: the figure shows sd-gt and sd-approx@segformer-5 on 2 tasks x 2 seeds
+    assert trained == ["sd-approx@segformer-5"] * 4 + ["sd-gt"] * 4
+    assert not any("/dreamer/" in o for o in jobs["train"])
+
+
+def test_tables_target_trains_every_run_of_the_study(tmp_path):
+    jobs = planned(dry_run(tmp_path, "tables"))
+    assert len(jobs["train"]) == 2 * 3 * 2
+    assert {"aggregate", "table_final_dmc", "mask_quality", "evaluate_mask_source"} <= set(jobs)
+    assert not any(rule.startswith("figure_") for rule in jobs)
+
+
+def test_half_written_run_is_rerun(tmp_path):
+    run = tmp_path / "results/runs/dmc-cartpole-swingup/dreamer/seed0"
+    (run / "ckpt").mkdir(parents=True)
+    (run / "eval.jsonl").write_text('{"step": 0, "return_mean": 1.0}\n')   # no `done` yet
+    done = tmp_path / "results/runs/dmc-cartpole-swingup/dreamer/seed1/done"
+    done.parent.mkdir(parents=True)
+    done.write_text("{}\n")
+    text = dry_run(tmp_path, str((run / "done").relative_to(tmp_path)), str(done.relative_to(tmp_path)))
+    outputs = planned(text).get("train", [])
+    assert outputs == ["results/runs/dmc-cartpole-swingup/dreamer/seed0/done"]
+
+
+def test_run_outside_the_study_is_refused(tmp_path):
+    cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "-n",
+           "results/runs/dmc-walker-run/dreamer/seed0/done"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert "is not a run of study profile 'quick'" in result.stdout + result.stderr
+
+
+@pytest.mark.skipif(shutil.which("sbatch") is not None, reason="checks planning off a cluster")
+def test_slurm_profile_plans_the_paper_study(tmp_path):
+    # A dry run does not start the SLURM executor, so it needs no sbatch/sinfo/sacct:
+    # this runs on a machine without SLURM (skipped where sbatch exists, to never submit).
+    text = dry_run(tmp_path, "all", profile="paper", extra=["--profile", str(REPO / "profiles/slurm")])
+    jobs = planned(text)
+    assert len(jobs["train"]) == 460
+    train_resources = re.findall(r"^rule train:\n(?:    .*\n)*?    resources: (.*)$", text, re.M)
+    assert train_resources and all("gpu=1" in r and "slurm_partition=gpu" in r for r in train_resources)
+    table_resources = re.findall(r"^rule table_ablation:\n(?:    .*\n)*?    resources: (.*)$", text, re.M)
+    assert table_resources and "slurm_partition=cpu" in table_resources[0] and "gpu" not in table_resources[0]
+    assert "figure_selective_vs_naive" in jobs and "figure_metaworld_sparse" in jobs

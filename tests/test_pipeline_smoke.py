@@ -1,0 +1,101 @@
+"""The pipeline end to end, in temporary folders (never the user's results/):
+
+- from finished runs (the hand-made logs of tests/data/runs): tables and figures come out
+  of Snakemake with the numbers the logs were made with, and `--report` renders them;
+- the smoke profile for real: mask examples, mask fit, training, a baseline, every table
+  and figure kind, the report; under 5 minutes on 2 cores.
+"""
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from analysis import labels
+from analysis.study import load_study
+
+REPO = Path(__file__).resolve().parent.parent
+SNAKEMAKE = Path(sys.executable).parent / "snakemake"
+DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
+
+
+def snakemake(work, *args, timeout=600):
+    result = subprocess.run([str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(work), *args],
+                            capture_output=True, text=True, timeout=timeout)
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-4000:]
+    return result.stdout + result.stderr
+
+
+@pytest.mark.slow
+def test_tables_figures_and_report_from_finished_runs(tmp_path):
+    methods = ["dreamer", "sd-gt"]
+    tasks = ["dmc/cartpole-swingup", "dmc/reacher-easy"]
+    study = tmp_path / "study.yaml"
+    study.write_text(yaml.safe_dump({
+        "profile": "quick", "seeds": [0, 1],
+        "experiments": {"dmc": {"tasks": tasks, "methods": methods}},
+        "tables": {"final": {"title": "From hand-made logs", "experiments": ["dmc"], "reference": True}},
+        "figures": {"curves": {"kind": "curves", "experiments": ["dmc"]},
+                    "pr": {"kind": "precision-recall", "experiments": ["dmc"],
+                           "methods": ["sd-gt"], "tasks": ["dmc/cartpole-swingup"]}}}))
+    work = tmp_path / "work"
+    for task in tasks:
+        for method in methods:
+            for seed in (0, 1):
+                rel = Path(task.replace("/", "-", 1)) / method / f"seed{seed}"
+                shutil.copytree(DATA_RUNS / rel, work / "results/runs" / rel)
+    plan = snakemake(work, "-n", "all", "--configfile", str(study))
+    assert "rule train:" not in plan                       # the runs are finished
+    snakemake(work, "-j2", "all", "--configfile", str(study))
+    md = (work / "results/tables/final.md").read_text()
+    # seeds 0 and 1 only: dreamer 100/200, sd-gt 700/800 on cartpole (no paper numbers)
+    assert "| Cartpole Swingup | 150 ± 50 | **750 ± 50** |" in md
+    assert "Budget (study profile quick)" in md
+    assert len(pd.read_csv(work / "results/aggregate/runs.csv")) == 8
+    assert (work / "results/figures/pr.pdf").is_file()
+    snakemake(work, "--report", "results/report.html", "--configfile", str(study))
+    report = (work / "results/report.html").read_text()
+    assert "curves.png" in report and "final.html" in report
+
+
+@pytest.mark.slow
+def test_smoke_profile_end_to_end(tmp_path):
+    start = time.time()
+    snakemake(tmp_path, "-j2", "all", "--config", "profile=smoke", timeout=900)
+    elapsed = time.time() - start
+    study = load_study({"profile": "smoke"})
+    results = tmp_path / "results"
+    # every run folder holds the contract files
+    for run in study.runs.values():
+        folder = tmp_path / run.dir
+        assert (folder / "done").is_file() and (folder / "eval.jsonl").is_file(), folder
+        assert (folder / "config.yaml").is_file() and (folder / "provenance.json").is_file(), folder
+    # every table has every configured task and method with finite numbers
+    for name, spec in study.tables.items():
+        frame = pd.read_csv(results / f"tables/{name}.csv")
+        ours = frame[frame.source == "ours"]
+        expected = {(t, m) for e in spec["experiments"] for t in study.experiments[e]["tasks"]
+                    for m in study.experiments[e]["methods"]}
+        assert set(zip(ours.task, ours.method)) == expected
+        assert ours["mean"].map(math.isfinite).all() and ours["sem"].map(math.isfinite).all()
+        assert (ours.n_seeds == 2).all()
+        md = (results / f"tables/{name}.md").read_text()
+        assert all(labels.method_label(m) in md for _, m in expected)
+        assert "last 10% of evaluations" in md and "study profile smoke" in md
+    assert "Mask sources vs ground truth" in (results / "tables/mask-quality.md").read_text()
+    for name in study.figures:
+        for ext in (".png", ".pdf"):
+            assert (results / f"figures/{name}{ext}").stat().st_size > 1000
+    assert len(pd.read_csv(results / "aggregate/runs.csv")) == len(study.runs)
+    # finished means finished: nothing left to do, no half-written temp files
+    assert "Nothing to be done" in snakemake(tmp_path, "-n", "all", "--config", "profile=smoke")
+    assert not [p for p in results.rglob(".*tmp*") if p.is_file()]
+    snakemake(tmp_path, "--report", "results/report.html", "--config", "profile=smoke")
+    assert (results / "report.html").stat().st_size > 10_000
+    print(f"smoke profile: {elapsed:.0f} s, load average {os.getloadavg()[0]:.1f}")

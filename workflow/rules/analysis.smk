@@ -1,0 +1,135 @@
+# Aggregation, tables and figures. Each table and figure of the study is its own rule
+# (table_<name>, figure_<name>) whose inputs are only the runs it shows, so
+# `snakemake -j2 results/figures/<name>.png` trains and draws just that.
+
+TABLE_EXTS = (".md", ".tex", ".csv", ".html")
+FIGURE_EXTS = (".png", ".pdf")
+
+
+def rule_name(prefix, name):
+    return prefix + "_" + name.replace("-", "_")
+
+
+def analysis_params(spec, runs):
+    """What the analysis scripts need: the runs, the output spec and the study context."""
+    exps = spec["experiments"]
+    return {
+        "runs": [r.record() for r in runs],
+        "spec": spec,
+        "profile": study.profile,
+        "description": study.config["description"],
+        "budget": study.budget_lines(exps),
+        "analysis": study.config["analysis"],
+        "methods": spec.get("methods") or list(dict.fromkeys(m for e in exps for m in study.experiments[e]["methods"])),
+        "tasks": spec.get("tasks") or list(dict.fromkeys(t for e in exps for t in study.experiments[e]["tasks"])),
+    }
+
+
+rule aggregate:
+    input:
+        [r.done for r in study.runs.values()],
+    output:
+        evals=RESULTS + "/aggregate/evals.csv",
+        episodes=RESULTS + "/aggregate/episodes.csv",
+        metrics=RESULTS + "/aggregate/metrics.csv",
+        runs=report(
+            RESULTS + "/aggregate/runs.csv",
+            caption="../report/aggregate.rst",
+            category="Data",
+        ),
+    log:
+        RESULTS + "/logs/analysis/aggregate.log",
+    params:
+        runs=[r.record() for r in study.runs.values()],
+        analysis=study.config["analysis"],
+    script:
+        "../scripts/aggregate.py"
+
+
+for _name, _spec in study.tables.items():
+    _runs = study.output_runs(_spec)
+
+    rule:
+        name:
+            rule_name("table", _name)
+        input:
+            [r.done for r in _runs],
+        output:
+            md=f"{RESULTS}/tables/{_name}.md",
+            tex=f"{RESULTS}/tables/{_name}.tex",
+            csv=f"{RESULTS}/tables/{_name}.csv",
+            html=report(
+                f"{RESULTS}/tables/{_name}.html",
+                caption="../report/output.rst",
+                category="Tables",
+                labels={"table": _name},
+            ),
+        log:
+            f"{RESULTS}/logs/analysis/table-{_name}.log",
+        params:
+            **analysis_params(_spec, _runs),
+            name=_name,
+        script:
+            "../scripts/table.py"
+
+
+for _name, _spec in study.figures.items():
+    _runs = study.output_runs(_spec)
+
+    rule:
+        name:
+            rule_name("figure", _name)
+        input:
+            [r.done for r in _runs],
+        output:
+            png=report(
+                f"{RESULTS}/figures/{_name}.png",
+                caption="../report/output.rst",
+                category="Figures",
+                labels={"figure": _name, "kind": _spec["kind"]},
+            ),
+            pdf=f"{RESULTS}/figures/{_name}.pdf",
+        log:
+            f"{RESULTS}/logs/analysis/figure-{_name}.log",
+        params:
+            **analysis_params(_spec, _runs),
+            name=_name,
+        script:
+            "../scripts/figure.py"
+
+
+MASK_EVALS = [study.mask_eval_csv(*source) for source in study.mask_sources()]
+
+# (only when the study has mask sources: everything marked for the report must exist)
+if MASK_EVALS:
+
+    rule mask_quality:
+        input:
+            MASK_EVALS,
+        output:
+            md=RESULTS + "/tables/mask-quality.md",
+            csv=RESULTS + "/tables/mask-quality.csv",
+            html=report(
+                RESULTS + "/tables/mask-quality.html",
+                caption="../report/mask_quality.rst",
+                category="Tables",
+                labels={"table": "mask-quality"},
+            ),
+        log:
+            RESULTS + "/logs/analysis/mask-quality.log",
+        params:
+            profile=study.profile,
+        script:
+            "../scripts/mask_quality.py"
+
+
+rule tables:
+    input:
+        rules.aggregate.output,
+        [f"{RESULTS}/tables/{n}{ext}" for n in study.tables for ext in TABLE_EXTS],
+        rules.mask_quality.output if MASK_EVALS else [],
+
+
+rule figures:
+    input:
+        [f"{RESULTS}/figures/{n}{ext}" for n in study.figures for ext in FIGURE_EXTS],
