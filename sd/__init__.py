@@ -13,4 +13,11 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 if _os.environ["MUJOCO_GL"] == "egl":
     _os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+# On a machine shared with other processes, OpenMP threads that spin while waiting for a
+# descheduled team mate make every parallel op wait for a whole time slice: measured on the
+# 2-core dev machine at load ~3, an S update took 40-45 s with the default policy and
+# 17-19 s with PASSIVE, and one policy step 187 ms vs 3.9 ms. It only takes effect if set
+# before torch is first imported, hence here; a user's value wins.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 __version__ = "0.1.0"

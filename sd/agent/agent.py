@@ -1,0 +1,158 @@
+"""The DreamerV3 agent: world model + actor-critic, their Adam optimisers, one `update` per
+replayed batch, and `act` for the environment loop."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from sd.agent.behavior import ActorCritic
+from sd.agent.config import AgentConfig
+from sd.agent.world_model import WorldModel, autocast
+from sd.method import MethodSpec
+
+# dtypes of replay keys when moved to torch; other keys keep their numpy dtype.
+_FLOAT_KEYS = ("action", "reward")
+
+
+def to_torch(batch: dict, device) -> dict:
+    out = {}
+    for key, value in batch.items():
+        t = torch.as_tensor(value)
+        if key in _FLOAT_KEYS:
+            t = t.float()
+        out[key] = t.to(device, non_blocking=True)
+    return out
+
+
+class _Ticker:
+    """Accumulates wall time per phase into a dict (no-op when the dict is None)."""
+
+    def __init__(self, timings, device):
+        self.timings, self.device = timings, device
+        self.last = time.perf_counter() if timings is not None else 0.0
+
+    def __call__(self, name: str) -> None:
+        if self.timings is None:
+            return
+        if self.device.type == "cuda":
+            torch.cuda.synchronize()
+        now = time.perf_counter()
+        self.timings[name] = self.timings.get(name, 0.0) + now - self.last
+        self.last = now
+
+
+class Agent(nn.Module):
+    def __init__(self, cfg: AgentConfig, spec: MethodSpec, action_dim: int,
+                 device: str | torch.device = "cpu", seed: int = 0):
+        super().__init__()
+        self.cfg, self.spec, self.action_dim = cfg, spec, action_dim
+        self.device = torch.device(device)
+        self.wm = WorldModel(cfg, spec, action_dim)
+        self.ac = ActorCritic(cfg, action_dim)
+        self.to(self.device)
+        self.model_opt = self._adam(self.wm.parameters(), cfg.model_lr, cfg.model_eps)
+        self.actor_opt = self._adam(self.ac.actor.parameters(), cfg.actor_lr, cfg.actor_eps)
+        self.critic_opt = self._adam(self.ac.critic.parameters(), cfg.critic_lr, cfg.critic_eps)
+        # Separate random streams: training updates and acting (both checkpointed).
+        self.train_gen = torch.Generator(self.device).manual_seed(seed * 2 + 1)
+        self.act_gen = torch.Generator(self.device).manual_seed(seed * 2 + 2)
+
+    def add_model_params(self, module: nn.Module) -> None:
+        """Register extra world-model modules (baselines) and rebuild the model optimiser."""
+        self.wm.extra_modules.append(module.to(self.device))
+        self.model_opt = self._adam(self.wm.parameters(), self.cfg.model_lr, self.cfg.model_eps)
+
+    @staticmethod
+    def _adam(params, lr, eps):
+        # foreach: one multi-tensor kernel per step instead of a Python loop over tensors
+        return torch.optim.Adam(params, lr, eps=eps, foreach=True)
+
+    # --- training -------------------------------------------------------------------------
+    def update(self, batch: dict, timings: dict | None = None) -> dict:
+        """One update of world model, actor and critic on a replay batch (B, T, ...).
+        Returns metrics as 0-d tensors / floats; `timings` (if given) gets the seconds of
+        the world-model and actor-critic phases."""
+        cfg, g = self.cfg, self.train_gen
+        tick = _Ticker(timings, self.device)
+        batch = to_torch(batch, self.device)
+        self.train()
+        loss, ctx, metrics = self.wm.loss(batch, g)
+        self.model_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        metrics["grad/model"] = nn.utils.clip_grad_norm_(self.wm.parameters(), cfg.model_clip)
+        self.model_opt.step()
+        tick("world_model")
+
+        start_h = ctx["h"].detach().reshape(-1, cfg.deter).float()
+        start_z = ctx["z"].detach().reshape(-1, cfg.stoch * cfg.classes).float()
+        start_term = batch["is_terminal"].reshape(-1)
+        amp = autocast(cfg, self.device)
+        self.wm.requires_grad_(False)          # gradients flow through, not into, these
+        self.ac.critic.requires_grad_(False)
+        try:
+            actor_loss, traj, ac_metrics = self.ac.actor_loss(self.wm, start_h, start_z, start_term, g, amp)
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+        finally:
+            self.wm.requires_grad_(True)
+            self.ac.critic.requires_grad_(True)
+        metrics["grad/actor"] = nn.utils.clip_grad_norm_(self.ac.actor.parameters(), cfg.actor_clip)
+        self.actor_opt.step()
+        metrics.update(ac_metrics)
+
+        critic_loss, critic_metrics = self.ac.critic_loss(traj, autocast(cfg, self.device))
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        metrics["grad/critic"] = nn.utils.clip_grad_norm_(self.ac.critic.parameters(), cfg.critic_clip)
+        self.critic_opt.step()
+        self.ac.update_slow_critic()
+        metrics.update(critic_metrics)
+        tick("actor_critic")
+        return metrics
+
+    # --- acting -------------------------------------------------------------------------
+    def initial_state(self):
+        a = torch.zeros(1, self.action_dim, device=self.device)
+        h = torch.zeros(1, self.cfg.deter, device=self.device)
+        z = torch.zeros(1, self.cfg.stoch * self.cfg.classes, device=self.device)
+        return h, z, a
+
+    @torch.no_grad()
+    def act(self, obs: dict, state, is_first: bool, mode: str = "sample", generator=None):
+        """obs: one observation (numpy, unbatched). Returns (action (A,) float32 in [-1, 1],
+        new state). The state resets itself when is_first."""
+        self.eval()
+        h, z, prev_action = state
+        x = {k: torch.as_tensor(np.asarray(v))[None, None].to(self.device) for k, v in obs.items()
+             if k in ("image", "mask", "mask_fm")}
+        with autocast(self.cfg, self.device):
+            embed = self.wm.embed(x)[:, 0].float()
+            first = torch.tensor([is_first], device=self.device)
+            h, z = self.wm.rssm.obs_step(h, z, prev_action, embed, first,
+                                         generator or self.act_gen)
+            dist = self.ac.policy(torch.cat([h, z], -1))
+        action = dist.mode() if mode == "mode" else dist.sample(generator or self.act_gen)
+        action = action.clamp(-1.0, 1.0)
+        return action[0].cpu().numpy().astype(np.float32), (h, z, action)
+
+    # --- checkpoint -----------------------------------------------------------------------
+    def full_state(self) -> dict:
+        return {
+            "modules": self.state_dict(),
+            "model_opt": self.model_opt.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "train_gen": self.train_gen.get_state(),
+            "act_gen": self.act_gen.get_state(),
+        }
+
+    def load_full_state(self, state: dict) -> None:
+        self.load_state_dict(state["modules"])
+        self.model_opt.load_state_dict(state["model_opt"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.train_gen.set_state(state["train_gen"])
+        self.act_gen.set_state(state["act_gen"])

@@ -1,0 +1,175 @@
+"""`sd bench agent`: seconds per update (world model + actor-critic) per size preset and
+precision on random replay-shaped batches, FLOPs per update (torch FlopCounterMode:
+matmuls and convolutions, forward + backward), the fraction of the machine's peak,
+peak RSS; optionally the collection speed (env steps/s with the policy acting).
+
+Each (size, precision) runs in its own subprocess so peak memory is its own.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+
+def peak_flops(device: str, precision: str, threads: int) -> float | None:
+    """Nominal peak: AVX-512 fp32 = 2 FMA units x 16 lanes x 2 = 64 FLOP/cycle/core;
+    AMX bf16 = 1024 FLOP/cycle/core; clock from /proc/cpuinfo (else 2.6 GHz)."""
+    if device != "cpu":
+        return None
+    ghz = 2.6
+    try:
+        mhz = [float(line.split(":")[1]) for line in open("/proc/cpuinfo") if line.startswith("cpu MHz")]
+        ghz = max(mhz) / 1000 if mhz else ghz
+    except OSError:
+        pass
+    per_cycle = 1024 if precision == "bf16" else 64
+    return threads * ghz * 1e9 * per_cycle
+
+
+def _flop_count_mode():
+    from torch.utils._python_dispatch import TorchDispatchMode
+    from torch.utils.flop_counter import flop_registry
+
+    class FlopCount(TorchDispatchMode):
+        """Counts matmul/conv FLOPs (forward and backward) with torch's formulas; unlike
+        FlopCounterMode it needs no module hooks (which trip over frozen modules)."""
+
+        flops = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            kwargs = kwargs or {}
+            out = func(*args, **kwargs)
+            fn = flop_registry.get(func._overloadpacket)
+            if fn is not None:
+                self.flops += fn(*args, **kwargs, out_val=out)
+            return out
+
+    return FlopCount
+
+
+def run_bench(args) -> list[dict]:
+    sizes = [s.strip() for s in args.sizes.split(",") if s.strip()]
+    precisions = ["fp32", "bf16"] if args.precision == "both" else [args.precision]
+    from sd.agent.config import SIZES
+    from sd.errors import unknown
+    for size in sizes:
+        if size not in SIZES:
+            raise unknown("size", size, SIZES)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    print(f"# sd bench agent  batch {args.batch}  host {platform.node()}  load {load:.2f}  "
+          f"cores {os.cpu_count()}", flush=True)
+    print(f"{'size':>5} {'prec':>5} {'s/update':>9} {'median':>8} {'cpu s':>7} {'wm s':>7} {'ac s':>7} "
+          f"{'upd/s':>7} {'TFLOP':>7} {'%peak':>6} {'RSS GiB':>8}", flush=True)
+    results = []
+    for size in sizes:
+        for precision in precisions:
+            cmd = [sys.executable, "-m", "sd.agent.bench", json.dumps({
+                "size": size, "precision": precision, "batch": args.batch, "updates": args.updates,
+                "warmup": args.warmup, "threads": args.threads, "device": args.device,
+                "sets": args.sets})]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                print(proc.stderr[-3000:], file=sys.stderr)
+                raise SystemExit(f"bench of size {size} ({precision}) failed")
+            r = json.loads(proc.stdout.strip().splitlines()[-1])
+            results.append(r)
+            pct = f"{100 * r['peak_fraction']:.0f}" if r["peak_fraction"] is not None else "-"
+            print(f"{size:>5} {precision:>5} {r['s_per_update']:9.3f} {r['median']:8.3f} {r['cpu_s_per_update']:7.2f} "
+                  f"{r['world_model_s']:7.3f} {r['actor_critic_s']:7.3f} {1 / r['s_per_update']:7.3f} "
+                  f"{r['tflop_per_update']:7.3f} {pct:>6} {r['peak_rss_gib']:8.2f}", flush=True)
+    if args.env_steps:
+        r = collection_speed(args.task, args.env_steps, args.threads)
+        print(f"# collection ({args.task}, tiny policy acting, fast render): "
+              f"{r['env_steps_per_s']:.1f} env steps/s ({r['agent_steps_per_s']:.1f} agent steps/s)")
+        results.append(r)
+    return results
+
+
+def _one(spec: dict) -> dict:
+    import resource
+
+    import numpy as np
+    import torch
+
+    from sd.agent.agent import Agent
+    from sd.agent.config import default_threads, make_config
+    from sd.method import load_method
+
+    FlopCount = _flop_count_mode()
+    threads = spec["threads"] or default_threads()
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    B, T = (int(x) for x in spec["batch"].lower().split("x"))
+    sets = [f"agent.batch_size={B}", f"agent.batch_length={T}", f"agent.precision={spec['precision']}",
+            *spec["sets"]]
+    cfg = make_config(size=spec["size"], sets=sets)
+    action_dim = 6
+    agent = Agent(cfg.agent, load_method("dreamer"), action_dim, spec["device"], seed=0)
+    rng = np.random.default_rng(0)
+    batch = dict(image=rng.integers(0, 256, (B, T, 64, 64, 3), dtype=np.uint8),
+                 action=rng.uniform(-1, 1, (B, T, action_dim)).astype(np.float32),
+                 reward=rng.normal(size=(B, T)).astype(np.float32),
+                 is_first=np.zeros((B, T), bool), is_terminal=np.zeros((B, T), bool))
+    batch["is_first"][:, 0] = True
+    for _ in range(spec["warmup"]):
+        agent.update(batch)
+    with FlopCount() as counter:
+        agent.update(batch)
+    flops = counter.flops
+    times, cpu, phases = [], [], {}
+    for _ in range(spec["updates"]):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        agent.update(batch, phases)
+        times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    mean = statistics.mean(times)
+    peak = peak_flops(spec["device"], spec["precision"], threads)
+    return {"size": spec["size"], "precision": spec["precision"], "batch": spec["batch"],
+            "threads": threads, "s_per_update": mean, "median": statistics.median(times),
+            "min": min(times), "times": times,
+            # CPU seconds of this process: with 1 thread, robust to other processes' load
+            "cpu_s_per_update": statistics.mean(cpu),
+            "world_model_s": phases["world_model"] / len(times),
+            "actor_critic_s": phases["actor_critic"] / len(times),
+            "tflop_per_update": flops / 1e12, "achieved_tflops": flops / mean / 1e12,
+            "peak_fraction": flops / mean / peak if peak else None,
+            "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
+            "load_before": os.getloadavg()[0]}
+
+
+def collection_speed(task: str, steps: int, threads: int) -> dict:
+    """Env steps/s of the acting loop alone (tiny policy on each observation, fast render)."""
+    import torch
+
+    from sd.agent.agent import Agent
+    from sd.agent.config import default_threads, make_config
+    from sd.agent.driver import Driver, make_env
+    from sd.method import load_method
+
+    torch.set_num_threads(threads or default_threads())
+    cfg = make_config(size="tiny", task=task, render_quality="fast")
+    spec = load_method("dreamer")
+    env = make_env(cfg, spec, "train", 0)
+    agent = Agent(cfg.agent, spec, env.action_space.shape[0])
+    driver = Driver(env)
+    obs, state, first, done = driver.reset(0), agent.initial_state(), True, False
+    start = time.perf_counter()
+    for _ in range(steps // cfg.action_repeat):
+        if done:
+            obs, state, first = driver.reset(0), agent.initial_state(), True
+        action, state = agent.act(obs, state, first)
+        obs, _, done, _ = driver.step(action)
+        first = False
+    dt = time.perf_counter() - start
+    env.close()
+    n = steps // cfg.action_repeat
+    return {"task": task, "agent_steps_per_s": n / dt, "env_steps_per_s": n * cfg.action_repeat / dt}
+
+
+if __name__ == "__main__":
+    print(json.dumps(_one(json.loads(sys.argv[1]))))

@@ -1,0 +1,76 @@
+"""`sd train` and `sd bench agent`. Heavy imports happen inside the handlers."""
+from __future__ import annotations
+
+import json
+
+
+def register(sub, bench) -> None:
+    p = sub.add_parser("train", help="train one agent (DreamerV3 base; any method of configs/methods.yaml)")
+    p.add_argument("--task", required=True, help="a task of sd.envs.TASKS, e.g. dmc/cartpole-swingup")
+    p.add_argument("--method", default="dreamer", help="method name, e.g. dreamer, dreamer-star, sd-gt, sd-approx@segformer-5")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, required=True, help="env steps (frames) to train for")
+    p.add_argument("--out", required=True, help="run folder (resumed if it holds a checkpoint)")
+    p.add_argument("--size", default=None, help="model size preset: tiny, xs, s (paper), m")
+    p.add_argument("--device", default=None, help="cpu | cuda")
+    p.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=None)
+    p.add_argument("--train-ratio", type=float, default=None, help="replayed steps per agent step (512)")
+    p.add_argument("--render-quality", default=None, help="default | fast")
+    p.add_argument("--prefill", type=int, default=None, help="env steps of random actions first")
+    p.add_argument("--log-every", type=int, default=None, help="env steps between metrics rows")
+    p.add_argument("--ckpt-every", type=int, default=None, help="env steps between checkpoints")
+    p.add_argument("--precision", default=None, help="fp32 | bf16 (autocast)")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (0 = all)")
+    p.add_argument("--mask-model", default=None, help="folder of a fitted mask model (sd-approx and friends)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any config value, e.g. agent.units=256, train_ratio=64")
+    p.add_argument("--config", default=None, help="YAML file of config values (nested or dotted keys)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_train)
+
+    b = bench.add_parser("agent", help="seconds per update for size presets (world model + actor-critic)")
+    b.add_argument("--sizes", default="tiny,xs,s", help="comma-separated presets")
+    b.add_argument("--batch", default="16x64", help="BxT, e.g. 16x64")
+    b.add_argument("--updates", type=int, default=5, help="timed updates per size (after warm-up)")
+    b.add_argument("--warmup", type=int, default=2)
+    b.add_argument("--precision", default="fp32", help="fp32 | bf16 | both")
+    b.add_argument("--threads", type=int, default=0)
+    b.add_argument("--device", default="cpu")
+    b.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    b.add_argument("--env-steps", type=int, default=0,
+                   help="also time N env steps of the training loop (tiny model) on --task")
+    b.add_argument("--task", default="dmc/cartpole-swingup")
+    b.add_argument("--json", default=None, help="write the results to this JSON file")
+    b.set_defaults(func=_bench)
+
+
+def _train(args) -> int:
+    from sd.agent.config import make_config
+    from sd.agent.train import train
+
+    run_fields = dict(task=args.task, method=args.method, seed=args.seed, steps=args.steps,
+                      out=args.out, size=args.size, device=args.device, eval_every=args.eval_every,
+                      eval_episodes=args.eval_episodes, train_ratio=args.train_ratio,
+                      render_quality=args.render_quality, prefill=args.prefill,
+                      log_every=args.log_every, ckpt_every=args.ckpt_every,
+                      threads=args.threads, mask_model=args.mask_model)
+    if args.precision is not None:
+        args.sets = [f"agent.precision={args.precision}"] + args.sets
+    if args.no_progress:
+        args.sets = ["progress=false"] + args.sets
+    cfg = make_config(sets=args.sets, config_file=args.config, **run_fields)
+    summary = train(cfg)
+    print(json.dumps(summary))
+    return 0
+
+
+def _bench(args) -> int:
+    from sd.agent.bench import run_bench
+
+    results = run_bench(args)
+    if args.json:
+        from pathlib import Path
+        from sd.agent.runlog import atomic_write_text
+        atomic_write_text(Path(args.json), json.dumps(results, indent=1))
+    return 0

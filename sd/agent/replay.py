@@ -1,0 +1,122 @@
+"""Uniform sequence replay over one stream of transitions, with FIFO capacity and
+append-only persistence in chunk files.
+
+A transition is a dict of numpy values (image (H, W, 3) uint8, mask (H, W) bool, action
+(A,) float32, reward, is_first, is_last, is_terminal, ...); every key given is stored.
+Sequences of length T are sampled uniformly among all windows of the stream (they may
+cross episode boundaries: `is_first` resets the RSSM there) and `is_first[:, 0]` is set,
+as in DreamerV3's replay.
+
+Persistence: each full chunk is written once, atomically, to `directory/NNNNNN.npz`;
+`state_dict()` holds the counters, the RNG and the partial last chunk, so a checkpoint is
+small and a resume reloads exactly the transitions the checkpoint had.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+class Replay:
+    def __init__(self, capacity: int, chunk: int = 1024, directory: str | Path | None = None,
+                 seed: int = 0):
+        self.capacity, self.chunk = int(capacity), int(chunk)
+        self.directory = Path(directory) if directory else None
+        self.chunks: dict[int, dict[str, np.ndarray]] = {}   # chunk index -> key -> array
+        self.count = 0                                        # transitions ever added
+        self.rng = np.random.default_rng(seed)
+
+    # --- adding ---------------------------------------------------------------------------
+    def add(self, step: dict) -> None:
+        index, offset = divmod(self.count, self.chunk)
+        if index not in self.chunks:
+            self.chunks[index] = {k: np.empty((self.chunk, *np.shape(v)), np.asarray(v).dtype)
+                                  for k, v in step.items()}
+        arrays = self.chunks[index]
+        if set(arrays) != set(step):
+            raise ValueError(f"replay keys changed: {sorted(arrays)} vs {sorted(step)}")
+        for key, value in step.items():
+            arrays[key][offset] = value
+        self.count += 1
+        if offset == self.chunk - 1:
+            self._write_chunk(index)
+            self._evict()
+
+    def _write_chunk(self, index: int) -> None:
+        if not self.directory:
+            return
+        self.directory.mkdir(parents=True, exist_ok=True)
+        path = self.directory / f"{index:06d}.npz"
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **self.chunks[index])
+        os.replace(tmp, path)
+
+    def _evict(self) -> None:
+        oldest_kept = (self.count - self.capacity) // self.chunk  # chunks fully out of window
+        for index in [i for i in self.chunks if i < oldest_kept]:
+            del self.chunks[index]
+            if self.directory:
+                (self.directory / f"{index:06d}.npz").unlink(missing_ok=True)
+
+    # --- sampling -------------------------------------------------------------------------
+    @property
+    def start(self) -> int:
+        """Absolute index of the oldest stored transition."""
+        return max(0, self.count - self.capacity, min(self.chunks, default=0) * self.chunk)
+
+    def __len__(self) -> int:
+        return self.count - self.start
+
+    def sample(self, batch: int, length: int) -> dict:
+        """(B, T, ...) numpy arrays of B uniformly drawn windows of length T."""
+        if len(self) < length:
+            raise ValueError(f"replay holds {len(self)} transitions, need {length}")
+        starts = self.rng.integers(self.start, self.count - length + 1, size=batch)
+        index = starts[:, None] + np.arange(length)[None]        # (B, T) absolute
+        out = {}
+        chunk_of, offset = np.divmod(index, self.chunk)
+        keys = next(iter(self.chunks.values())).keys()
+        for key in keys:
+            first = self.chunks[int(chunk_of.min())][key]
+            arr = np.empty((batch, length, *first.shape[1:]), first.dtype)
+            for c in np.unique(chunk_of):
+                sel = chunk_of == c
+                arr[sel] = self.chunks[int(c)][key][offset[sel]]
+            out[key] = arr
+        if "is_first" in out:
+            out["is_first"][:, 0] = True
+        return out
+
+    # --- checkpoint -----------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        index, offset = divmod(self.count, self.chunk)
+        partial = {k: v[:offset].copy() for k, v in self.chunks.get(index, {}).items()}
+        return {"count": self.count, "chunk": self.chunk, "capacity": self.capacity,
+                "partial": partial, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore from a checkpoint: full chunks from the directory, the rest inline."""
+        if state["chunk"] != self.chunk:
+            raise ValueError(f"replay chunk size {state['chunk']} != {self.chunk}")
+        self.chunks.clear()
+        self.count = state["count"]
+        self.rng.bit_generator.state = state["rng"]
+        full = self.count // self.chunk
+        first = max(0, (self.count - self.capacity) // self.chunk)
+        for index in range(first, full):
+            path = self.directory / f"{index:06d}.npz"
+            with np.load(path) as data:
+                self.chunks[index] = {k: data[k] for k in data.files}
+        if state["partial"] and any(len(v) for v in state["partial"].values()):
+            arrays = {k: np.empty((self.chunk, *v.shape[1:]), v.dtype)
+                      for k, v in state["partial"].items()}
+            for k, v in state["partial"].items():
+                arrays[k][:len(v)] = v
+            self.chunks[full] = arrays
+        if self.directory:                                        # stale files past the checkpoint
+            for path in self.directory.glob("*.npz"):
+                stem = path.name.split(".")[0]
+                if stem.isdigit() and not first <= int(stem) < full:
+                    path.unlink(missing_ok=True)

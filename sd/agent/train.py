@@ -1,0 +1,300 @@
+"""The training loop behind `sd train`: env interaction, updates at the train ratio,
+periodic evaluation, logging, checkpoint/resume, and the `done` marker.
+
+Run folder (the pipeline's contract): config.yaml, provenance.json, metrics.jsonl,
+eval.jsonl (+ .csv copies at the end), tb/, ckpt/ (latest.pt, replay/ chunks, final.pt),
+and `done` (JSON summary) written last.
+
+Exact resume: checkpoints are taken only at episode ends (after any evaluation due
+there) and hold models, optimisers, replay counters + partial chunk, all RNG states, the
+metric averager, counters and the byte length of each log file. A rerun truncates the
+logs to those lengths and continues; since every episode is reset from a seed derived
+from its index, the resumed run produces the same rows as an uninterrupted one.
+"""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from dataclasses import dataclass, asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from sd.agent.agent import Agent
+from sd.agent.config import RunConfig, config_differences, default_threads, to_dict
+from sd.agent.driver import Driver, episode_seed, evaluate, make_env
+from sd.agent.replay import Replay
+from sd.agent.runlog import Averager, RunLog, atomic_write_text, provenance
+from sd.errors import UserError, unknown
+from sd.method import MethodSpec, load_method
+
+CKPT_VERSION = 1
+
+
+@dataclass
+class Counters:
+    step: int = 0            # env steps (frames)
+    decisions: int = 0       # agent steps
+    updates: int = 0
+    episodes: int = 0        # train episodes started
+    evals: int = 0
+    next_eval: int = 0
+    next_log: int = 0
+    next_ckpt: int = 0
+    last_eval_step: int = -1
+    last_log_step: int = -1
+    wall: float = 0.0        # seconds of training before this process started
+
+
+def default_obs_hook_factory(cfg: RunConfig, spec: MethodSpec):
+    """Methods with mask_source=model get `mask_fm` from sd.masks at collection time."""
+    if not spec.needs_mask_fm:
+        return None
+    from sd.masks import load_mask_source, make_obs_hook
+
+    return make_obs_hook(load_mask_source(spec.mask_model, model_dir=cfg.mask_model, seed=cfg.seed))
+
+
+def replay_keys(spec: MethodSpec, obs: dict) -> list[str]:
+    """Observation keys the method's updates read (others are not stored)."""
+    keys = ["image"]
+    if spec.mask_source != "none" and "mask" in obs:
+        keys.append("mask")
+    if spec.needs_mask_fm:
+        keys.append("mask_fm")
+    return keys
+
+
+def _transition(obs, keys, action, reward, first, last, terminal) -> dict:
+    step = {k: obs[k] for k in keys}
+    step.update(action=action, reward=np.float32(reward), is_first=first, is_last=last,
+                is_terminal=terminal)
+    return step
+
+
+def load_checkpoint(path: Path) -> dict:
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if not isinstance(state, dict) or state.get("version") != CKPT_VERSION:
+            raise ValueError("unknown checkpoint format")
+        return state
+    except Exception as exc:  # noqa: BLE001 (any failure to read means corrupt)
+        raise UserError(f"corrupt checkpoint {path} ({type(exc).__name__}: {exc}); "
+                        f"delete {path.parent} to start the run over".replace("\n", " ")) from None
+
+
+def setup_torch(cfg: RunConfig) -> int:
+    threads = cfg.threads or default_threads()
+    torch.set_num_threads(threads)
+    if cfg.device == "cpu":
+        torch.use_deterministic_algorithms(True)
+    elif not torch.cuda.is_available():
+        raise UserError("--device cuda requested but no CUDA device is available; valid: cpu")
+    torch.manual_seed(cfg.seed)
+    return threads
+
+
+def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
+    """Train one run into cfg.out; resume it if a checkpoint exists; no-op if done."""
+    out = Path(cfg.out)
+    if (out / "done").exists():
+        return json.loads((out / "done").read_text())
+    spec = load_method(cfg.method)
+    import sd.envs
+    if cfg.task not in sd.envs.TASKS:
+        raise unknown("task", cfg.task, sd.envs.TASKS)
+    ckpt_dir = out / "ckpt"
+    ckpt_path = ckpt_dir / "latest.pt"
+    ckpt = load_checkpoint(ckpt_path) if ckpt_path.exists() else None
+    if ckpt is not None:
+        diffs = config_differences(ckpt["config"], to_dict(cfg))
+        if diffs:
+            old, new = _flat(ckpt["config"]), _flat(to_dict(cfg))
+            shown = "; ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in diffs[:8])
+            raise UserError(f"checkpoint {ckpt_path} is from another config ({shown}); "
+                            f"use another --out or delete {out} to start over")
+    out.mkdir(parents=True, exist_ok=True)
+    threads = setup_torch(cfg)
+    if ckpt is None:
+        shutil.rmtree(ckpt_dir, ignore_errors=True)
+
+    obs_hook = obs_hook_factory(cfg, spec) if obs_hook_factory else None
+    train_env = make_env(cfg, spec, "train", cfg.seed)
+    driver = Driver(train_env, obs_hook, cfg.episode_limit)
+    eval_driver = None
+    action_dim = int(train_env.action_space.shape[0])
+    agent = Agent(cfg.agent, spec, action_dim, cfg.device, cfg.seed)
+    replay = Replay(cfg.replay_capacity, cfg.replay_chunk, ckpt_dir / "replay", cfg.seed)
+    np_rng = np.random.default_rng(cfg.seed)         # prefill actions
+    averager, ep_stats, c = Averager(), Averager(), Counters()
+    if ckpt is not None:
+        agent.load_full_state(ckpt["agent"])
+        try:
+            replay.load_state_dict(ckpt["replay"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise UserError(f"corrupt replay in {ckpt_dir / 'replay'} ({exc}); "
+                            f"delete {out} to start the run over") from None
+        np_rng.bit_generator.state = ckpt["np_rng"]
+        averager.load_state_dict(ckpt["averager"])
+        ep_stats.load_state_dict(ckpt["ep_stats"])
+        c = Counters(**ckpt["counters"])
+        if ckpt.get("obs_hook") is not None and hasattr(obs_hook, "load_state_dict"):
+            obs_hook.load_state_dict(ckpt["obs_hook"])
+    else:
+        c.next_log = cfg.log_every
+
+    resolved = {**to_dict(cfg), "method_spec": spec.to_dict(), "env": train_env.spec_info,
+                "derived": {"discount": cfg.agent.discount, "action_dim": action_dim,
+                            "updates_per_env_step": cfg.train_ratio / (cfg.agent.batch_size * cfg.agent.batch_length) / cfg.action_repeat,
+                            "torch_threads": threads}}
+    atomic_write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+    prov = provenance(cfg.device, threads)
+    old_prov = out / "provenance.json"
+    if ckpt is not None and old_prov.exists():
+        first = json.loads(old_prov.read_text())
+        prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "from_step": c.step}]}
+    atomic_write_text(old_prov, json.dumps(prov, indent=1))
+    log = RunLog(out, ckpt["log_offsets"] if ckpt else None, purge_step=c.step if ckpt else None)
+
+    B, T = cfg.agent.batch_size, cfg.agent.batch_length
+    prefill_decisions = math.ceil(cfg.prefill / cfg.action_repeat)
+    keys = None
+    start_time = time.time()
+    interval = {"time": time.time(), "step": c.step, "updates": c.updates}
+    bar = _progress(cfg, c.step)
+
+    def run_eval():
+        nonlocal eval_driver
+        if eval_driver is None:
+            eval_env = make_env(cfg, spec, "test", cfg.seed + 10_000)
+            eval_driver = Driver(eval_env, obs_hook, cfg.episode_limit)
+        seeds = [episode_seed(cfg.seed, "eval", c.evals, e) for e in range(cfg.eval_episodes)]
+        gen = torch.Generator(agent.device).manual_seed(episode_seed(cfg.seed, "eval", c.evals, 1_000_000))
+        result = evaluate(agent, eval_driver, cfg.eval_episodes, seeds, cfg.eval_policy, gen)
+        log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
+        c.evals += 1
+        c.last_eval_step = c.step
+
+    def write_log_row():
+        now = time.time()
+        dt = max(now - interval["time"], 1e-9)
+        row = {"step": c.step, "updates": c.updates, "episodes": c.episodes, **averager.result(),
+               **{f"train/{k}": v for k, v in ep_stats.result().items()},
+               "fps": (c.step - interval["step"]) / dt, "ups": (c.updates - interval["updates"]) / dt,
+               "time": c.wall + now - start_time}
+        log.write("metrics.jsonl", row, c.step)
+        c.last_log_step = c.step
+        interval.update(time=now, step=c.step, updates=c.updates)
+        if bar is not None:
+            bar.set_postfix(fps=f"{row['fps']:.1f}", ups=f"{row['ups']:.2f}", refresh=False)
+
+    def save_checkpoint():
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        state = {"version": CKPT_VERSION, "config": to_dict(cfg), "counters": asdict(c),
+                 "agent": agent.full_state(), "replay": replay.state_dict(),
+                 "np_rng": np_rng.bit_generator.state, "averager": averager.state_dict(),
+                 "ep_stats": ep_stats.state_dict(),
+                 # a stateful hook (e.g. a random mask corruption) resumes exactly if it
+                 # offers state_dict/load_state_dict
+                 "obs_hook": obs_hook.state_dict() if hasattr(obs_hook, "state_dict") else None,
+                 "log_offsets": log.offsets()}
+        state["counters"]["wall"] = c.wall + time.time() - start_time
+        tmp = ckpt_path.with_name(".latest.pt.tmp")
+        torch.save(state, tmp)
+        tmp.replace(ckpt_path)
+
+    need_reset, obs, agent_state, first, agent_first = True, None, None, True, True
+    reward = 0.0
+    try:
+        while c.step < cfg.steps:
+            if need_reset:
+                if c.step >= c.next_eval:
+                    run_eval()
+                    while c.next_eval <= c.step:
+                        c.next_eval += cfg.eval_every
+                if c.step >= c.next_ckpt and c.step > 0:
+                    save_checkpoint()
+                    while c.next_ckpt <= c.step:
+                        c.next_ckpt += cfg.ckpt_every
+                obs = driver.reset(episode_seed(cfg.seed, "train", c.episodes))
+                keys = keys or replay_keys(spec, obs)
+                c.episodes += 1
+                agent_state, first, agent_first, reward, need_reset = agent.initial_state(), True, True, 0.0, False
+            if c.step < cfg.prefill:
+                action = np_rng.uniform(-1, 1, action_dim).astype(np.float32)
+            else:
+                action, agent_state = agent.act(obs, agent_state, agent_first)
+                agent_first = False
+            replay.add(_transition(obs, keys, action, reward, first, False, False))
+            obs, reward, last, terminal = driver.step(action)
+            first = False
+            c.step += cfg.action_repeat
+            c.decisions += 1
+            if bar is not None:
+                bar.update(cfg.action_repeat)
+            if last:
+                replay.add(_transition(obs, keys, np.zeros(action_dim, np.float32), reward, False, True, terminal))
+                ep_stats.add({"return": driver.episode_return, "length": driver.episode_length})
+                need_reset = True
+            if c.step >= cfg.prefill and len(replay) >= T:
+                target = int((c.decisions - prefill_decisions) * cfg.train_ratio / (B * T))
+                while c.updates < target:
+                    averager.add(agent.update(replay.sample(B, T)))
+                    c.updates += 1
+            if c.step >= c.next_log:
+                write_log_row()
+                while c.next_log <= c.step:
+                    c.next_log += cfg.log_every
+        if c.last_eval_step != c.step:
+            run_eval()
+        if c.last_log_step != c.step:
+            write_log_row()
+        summary = _finish(cfg, out, agent, log, c, start_time)
+    finally:
+        if bar is not None:
+            bar.close()
+        log.close()
+        train_env.close()
+        if eval_driver is not None:
+            eval_driver.env.close()
+    return summary
+
+
+def _finish(cfg: RunConfig, out: Path, agent: Agent, log: RunLog, c: Counters, start_time) -> dict:
+    ckpt_dir = out / "ckpt"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    tmp = ckpt_dir / ".final.pt.tmp"
+    torch.save({"version": CKPT_VERSION, "config": to_dict(cfg), "modules": agent.state_dict()}, tmp)
+    tmp.replace(ckpt_dir / "final.pt")
+    log.export_csv()
+    evals = [json.loads(line) for line in (out / "eval.jsonl").read_text().splitlines() if line]
+    summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed, "steps": c.step,
+               "updates": c.updates, "episodes": c.episodes, "evals": len(evals),
+               "final_return_mean": evals[-1]["return_mean"] if evals else None,
+               "wall_seconds": c.wall + time.time() - start_time}
+    atomic_write_text(out / "done", json.dumps(summary, indent=1))
+    # The replay and the resume checkpoint are only needed to resume; the replay is the bulk
+    # of the folder (~12 KB a step). final.pt keeps the trained models.
+    shutil.rmtree(ckpt_dir / "replay", ignore_errors=True)
+    (ckpt_dir / "latest.pt").unlink(missing_ok=True)
+    return summary
+
+
+def _progress(cfg: RunConfig, initial: int):
+    if not cfg.progress:
+        return None
+    import sys
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    return tqdm(total=cfg.steps, initial=initial, unit="step", dynamic_ncols=True,
+                mininterval=1.0 if tty else 60.0, desc=f"{cfg.method} {cfg.task} s{cfg.seed}")
+
+
+def _flat(d):
+    from sd.agent.config import flatten
+    return flatten(d)

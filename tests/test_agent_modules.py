@@ -1,0 +1,202 @@
+"""Shapes and wiring of every agent module, the config system and the replay."""
+import numpy as np
+import pytest
+import torch
+
+from sd.agent.agent import Agent
+from sd.agent.behavior import ActorCritic
+from sd.agent.config import SIZES, config_differences, make_config, to_dict
+from sd.agent.nets import MLP, Decoder, Encoder
+from sd.agent.replay import Replay
+from sd.agent.rssm import RSSM
+from sd.agent.world_model import WorldModel
+from sd.errors import UserError
+from sd.method import load_method
+
+B, T, A = 2, 5, 3
+
+
+def tiny(**sets):
+    return make_config(size="tiny", sets=[f"{k}={v}" for k, v in sets.items()]).agent
+
+
+def fake_batch(rng, b=B, t=T, masks=False):
+    batch = dict(image=rng.integers(0, 256, (b, t, 64, 64, 3), dtype=np.uint8),
+                 action=rng.uniform(-1, 1, (b, t, A)).astype(np.float32),
+                 reward=rng.normal(size=(b, t)).astype(np.float32),
+                 is_first=np.zeros((b, t), bool), is_terminal=np.zeros((b, t), bool))
+    batch["is_first"][:, 0] = True
+    batch["is_first"][0, 3] = True                           # an episode boundary mid-sequence
+    if masks:
+        batch["mask"] = rng.random((b, t, 64, 64)) > 0.5
+        batch["mask_fm"] = rng.random((b, t, 64, 64)) > 0.5
+    return batch
+
+
+def test_encoder_decoder_shapes_and_layout():
+    enc = Encoder(depth=8)
+    x = torch.rand(B, T, 3, 64, 64) - 0.5
+    e = enc(x)
+    assert e.shape == (B, T, 8 * 8 * 4 * 4) and enc.out_dim == e.shape[-1]
+    dec = Decoder(feat_dim=40, depth=8, out_channels=3)
+    y = dec(torch.randn(B, T, 40))
+    assert y.shape == (B, T, 3, 64, 64)
+    assert Decoder(40, 8, out_channels=1)(torch.randn(B, T, 40)).shape == (B, T, 1, 64, 64)
+    # LayerNorm over channels: each pixel's channel vector is normalised
+    conv_out = enc.net[:2](x.reshape(-1, 3, 64, 64))
+    pre = enc.net[0](x.reshape(-1, 3, 64, 64))
+    ln = torch.nn.functional.layer_norm(pre.permute(0, 2, 3, 1), (8,), enc.net[1].norm.weight,
+                                        enc.net[1].norm.bias, 1e-3)
+    assert torch.allclose(conv_out.permute(0, 2, 3, 1), torch.nn.functional.silu(ln), atol=1e-5)
+
+
+def test_zero_initialised_output_layers():
+    cfg = tiny()
+    wm = WorldModel(cfg, load_method("dreamer"), A)
+    ac = ActorCritic(cfg, A)
+    for layer in (wm.reward_head.out, ac.critic.out):
+        assert layer.weight.abs().sum() == 0 and layer.bias.abs().sum() == 0
+    assert wm.cont_head.out.weight.abs().sum() > 0
+
+
+def test_rssm_observe_and_imagine_shapes():
+    rssm = RSSM(deter=16, stoch=4, classes=5, units=12, embed_dim=7, action_dim=A)
+    embed, action = torch.randn(B, T, 7), torch.rand(B, T, A) * 4 - 2
+    is_first = torch.zeros(B, T, dtype=torch.bool)
+    is_first[:, 0] = True
+    h, z, post, prior = rssm.observe(embed, action, is_first, torch.Generator().manual_seed(0))
+    assert h.shape == (B, T, 16) and z.shape == (B, T, 20)
+    assert post.shape == prior.shape == (B, T, 4, 5)
+    assert torch.allclose(post.exp().sum(-1), torch.ones(B, T, 4), atol=1e-5)
+    zz = z.detach().reshape(B, T, 4, 5)
+    assert torch.allclose(zz.sum(-1), torch.ones(B, T, 4))
+    h2, z2, logits = rssm.img_step(h[:, -1], z[:, -1], torch.randn(B, A))
+    assert h2.shape == (B, 16) and z2.shape == (B, 20) and logits.shape == (B, 4, 5)
+    # a step of observe equals obs_step with the same randomness
+    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    h, z, _, _ = rssm.observe(embed[:, :1], action[:, :1], is_first[:, :1], g1)
+    h0, z0 = torch.zeros(B, 16), torch.zeros(B, 20)
+    hs, zs = rssm.obs_step(h0, z0, torch.zeros(B, A), embed[:, 0], torch.ones(B, dtype=torch.bool), g2)
+    assert torch.allclose(h[:, 0], hs, atol=1e-6) and torch.allclose(z[:, 0], zs)
+
+
+def test_rssm_resets_state_at_is_first():
+    rssm = RSSM(deter=16, stoch=4, classes=5, units=12, embed_dim=7, action_dim=A)
+    embed, action = torch.randn(1, 6, 7), torch.randn(1, 6, A)
+    first = torch.zeros(1, 6, dtype=torch.bool)
+    first[0, 0] = first[0, 3] = True
+    h, *_ = rssm.observe(embed, action, first, torch.Generator().manual_seed(0))
+    h_tail, *_ = rssm.observe(embed[:, 3:], action[:, 3:], first[:, 3:], torch.Generator().manual_seed(0))
+    assert torch.allclose(h[:, 3], h_tail[:, 0], atol=1e-6)  # history before step 3 is forgotten
+
+
+@pytest.mark.parametrize("method", ["dreamer", "sd-gt", "sd-approx"])
+def test_world_model_loss_terms(method):
+    cfg = tiny()
+    wm = WorldModel(cfg, load_method(method), A)
+    batch = {k: torch.as_tensor(v) for k, v in fake_batch(np.random.default_rng(0), masks=True).items()}
+    loss, ctx, metrics = wm.loss(batch, torch.Generator().manual_seed(0))
+    assert loss.shape == () and torch.isfinite(loss)
+    expected = {"image", "reward", "cont", "dyn", "rep"} | ({"mask"} if method == "sd-approx" else set())
+    assert {k[5:] for k in metrics if k.startswith("loss/")} == expected | {"model"}
+    assert ctx["feat"].shape == (B, T, cfg.feat_dim)
+    assert metrics["loss/dyn"] >= 1.0 - 1e-6                   # free bits
+    loss.backward()
+    assert wm.encoder.net[0].weight.grad.abs().sum() > 0
+
+
+def test_missing_loss_scale_is_a_clear_error():
+    cfg = tiny()
+    wm = WorldModel(cfg, load_method("dreamer"), A)
+    wm.extra_terms.append(lambda ctx: ({"novel": ctx["feat"].square().sum(-1)}, {}))
+    batch = {k: torch.as_tensor(v) for k, v in fake_batch(np.random.default_rng(0)).items()}
+    with pytest.raises(UserError, match="novel"):
+        wm.loss(batch)
+    cfg.loss_scales["novel"] = 0.5
+    loss, _, metrics = wm.loss(batch)
+    assert "loss/novel" in metrics
+
+
+def test_agent_update_and_act():
+    cfg = tiny()
+    agent = Agent(cfg, load_method("dreamer"), A, seed=0)
+    m = agent.update(fake_batch(np.random.default_rng(0)))
+    for key in ("loss/image", "loss/actor", "loss/critic", "grad/model", "actor/entropy"):
+        assert np.isfinite(float(m[key])), key
+    obs = {"image": np.zeros((64, 64, 3), np.uint8)}
+    state = agent.initial_state()
+    action, state = agent.act(obs, state, True)
+    assert action.shape == (A,) and action.dtype == np.float32 and np.abs(action).max() <= 1
+    a2, _ = agent.act(obs, state, False, mode="mode")
+    assert a2.shape == (A,)
+
+
+def test_update_is_deterministic_given_seed():
+    metrics = []
+    for _ in range(2):
+        torch.manual_seed(0)
+        agent = Agent(tiny(), load_method("dreamer"), A, seed=7)
+        for _ in range(2):
+            m = agent.update(fake_batch(np.random.default_rng(1)))
+        metrics.append({k: float(v) for k, v in m.items()})
+    assert metrics[0] == metrics[1]
+
+
+def test_config_presets_and_overrides():
+    s = make_config(size="s")
+    assert (s.agent.deter, s.agent.units, s.agent.cnn_depth, s.agent.stoch, s.agent.classes) == (512, 512, 32, 32, 32)
+    assert s.agent.discount == pytest.approx(0.997, abs=1e-4)
+    assert set(SIZES) >= {"tiny", "xs", "s"}
+    c = make_config(size="tiny", sets=["agent.units=48", "train_ratio=64", "agent.loss_scales.image=2"])
+    assert c.agent.units == 48 and c.train_ratio == 64.0 and c.agent.loss_scales["image"] == 2.0
+    assert config_differences(to_dict(s), to_dict(c))
+    assert config_differences(to_dict(s), to_dict(make_config(size="s", steps=5))) == []
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(size="huge"), "unknown size 'huge'; valid: m, s, tiny, xs"),
+    (dict(sets=["agent.unit=3"]), "unknown config key 'agent.unit'"),
+    (dict(sets=["noequals"]), "key=value"),
+    (dict(sets=["agent.units=abc"]), "not a valid int"),
+    (dict(sets=["device=tpu"]), "device='tpu'; valid: cpu, cuda"),
+])
+def test_config_errors(kwargs, match):
+    with pytest.raises(UserError, match=match):
+        make_config(**kwargs)
+
+
+def _step(i, a=2):
+    return {"image": np.full((4, 4, 3), i % 256, np.uint8), "action": np.full(a, i, np.float32),
+            "reward": np.float32(i), "is_first": i % 7 == 0, "is_last": False, "is_terminal": False}
+
+
+def test_replay_sampling_windows_and_is_first():
+    replay = Replay(capacity=100, chunk=16, seed=0)
+    for i in range(50):
+        replay.add(_step(i))
+    s = replay.sample(8, 10)
+    assert s["image"].shape == (8, 10, 4, 4, 3) and s["image"].dtype == np.uint8
+    assert s["action"].shape == (8, 10, 2)
+    assert s["is_first"][:, 0].all()
+    r = s["reward"]
+    assert (np.diff(r, axis=1) == 1).all()                   # consecutive windows (across chunks)
+
+
+def test_replay_capacity_and_persistence(tmp_path):
+    replay = Replay(capacity=40, chunk=16, directory=tmp_path, seed=0)
+    for i in range(100):
+        replay.add(_step(i))
+    assert len(replay) == 40 and replay.start == 60
+    assert replay.sample(64, 5)["reward"].min() >= 60
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["000003.npz", "000004.npz", "000005.npz"]
+    state = replay.state_dict()
+    expected = replay.sample(4, 8)
+    restored = Replay(capacity=40, chunk=16, directory=tmp_path, seed=123)
+    restored.load_state_dict(state)
+    replay.rng.bit_generator.state = state["rng"]
+    assert len(restored) == len(replay)
+    got = restored.sample(4, 8)
+    want = replay.sample(4, 8)
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k])
+    assert expected["reward"].shape == (4, 8)

@@ -1,0 +1,139 @@
+"""`sd train` end to end on the real environments (tiny model, fast render, short
+episodes): the run-folder contract, user errors, kill -9 + resume giving the same logs as
+an uninterrupted run (which also shows determinism), and refusing foreign or corrupt
+checkpoints."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sd.cli import main
+
+TIMING = {"fps", "ups", "time"}
+COMMON = ["--size", "tiny", "--render-quality", "fast", "--threads", "1", "--no-progress",
+          "--eval-episodes", "1", "--log-every", "100", "--prefill", "100", "--train-ratio", "32",
+          "--set", "episode_limit=50", "--set", "agent.batch_size=4", "--set", "agent.batch_length=16"]
+
+
+def train_args(out, steps=400, method="dreamer", task="dmc/cartpole-swingup", extra=()):
+    return ["train", "--task", task, "--method", method, "--seed", "1", "--steps", str(steps),
+            "--out", str(out), *COMMON, *extra]
+
+
+def rows(path):
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def strip_timing(items):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in items]
+
+
+@pytest.mark.parametrize("override,match", [
+    ({"--task": "dmc/nope"}, "unknown task 'dmc/nope'; valid: dmc/cartpole-swingup"),
+    ({"--method": "dreamerx"}, "unknown method 'dreamerx'; valid:"),
+    ({"--size": "huge"}, "unknown size 'huge'; valid: m, s, tiny, xs"),
+    ({"--set": "agent.bogus=1"}, "unknown config key 'agent.bogus'; valid:"),
+])
+def test_user_errors_are_one_line(tmp_path, capsys, override, match):
+    opts = {"--task": "dmc/cartpole-swingup", "--method": "dreamer", "--steps": "10",
+            "--out": str(tmp_path / "r"), **override}
+    assert main(["train", *[x for item in opts.items() for x in item]]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and match in err
+
+
+@pytest.mark.slow
+def test_run_folder_contract_and_noop_rerun(tmp_path):
+    out = tmp_path / "run"
+    assert main(train_args(out, steps=300, method="dreamer-star",
+                           extra=["--eval-every", "200", "--ckpt-every", "100"])) == 0
+    for name in ("config.yaml", "provenance.json", "metrics.jsonl", "eval.jsonl", "metrics.csv",
+                 "eval.csv", "done", "ckpt/final.pt"):
+        assert (out / name).exists(), name
+    assert list((out / "tb").glob("events.out.tfevents.*"))
+    assert not (out / "ckpt" / "replay").exists()             # removed once done
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert config["agent"]["deter"] == 64 and config["method_spec"]["env"] == "clean"
+    assert config["env"]["distracted"] is False and config["derived"]["action_dim"] == 1
+    prov = json.loads((out / "provenance.json").read_text())
+    assert {"git_commit", "packages", "device", "torch_threads", "hostname", "start_time"} <= set(prov)
+    metrics = rows(out / "metrics.jsonl")
+    assert [r["step"] for r in metrics] == [100, 200, 300]
+    assert {"loss/image", "loss/reward", "loss/dyn", "loss/rep", "fps", "ups", "updates"} <= set(metrics[-1])
+    evals = rows(out / "eval.jsonl")
+    assert [r["step"] for r in evals] == [0, 200, 300]
+    assert all(len(r["returns"]) == 1 and r["iou_mean"] is None for r in evals)
+    done = json.loads((out / "done").read_text())
+    assert done["steps"] == 300 and done["evals"] == 3
+    before = (out / "metrics.jsonl").read_bytes()
+    assert main(train_args(out, steps=300, method="dreamer-star")) == 0   # done: a no-op
+    assert (out / "metrics.jsonl").read_bytes() == before
+
+
+def _run_until_checkpoint_then_kill(argv, out, timeout=240):
+    proc = subprocess.Popen([sys.executable, "-m", "sd.cli", *argv], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    ckpt = out / "ckpt" / "latest.pt"
+    start = time.time()
+    while time.time() - start < timeout:
+        if ckpt.exists() and len(rows(out / "metrics.jsonl")) >= 3:
+            break
+        if proc.poll() is not None:
+            raise AssertionError(f"run ended before it could be killed: {proc.stderr.read().decode()[-2000:]}")
+        time.sleep(0.2)
+    else:
+        proc.kill()
+        raise AssertionError("no checkpoint appeared")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    proc.stderr.close()
+    assert not (out / "done").exists()
+
+
+@pytest.mark.slow
+def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys):
+    method = "sd-approx@corrupt-erode1"     # also exercises obs_hook, mask_fm, mask head, IoU
+    extra = ["--eval-every", "200", "--ckpt-every", "100"]
+    ref, crashed = tmp_path / "ref", tmp_path / "crashed"
+    steps = 500
+    assert main(train_args(ref, steps, method, extra=extra)) == 0
+    _run_until_checkpoint_then_kill(train_args(crashed, steps, method, extra=extra), crashed)
+
+    # a different config refuses the checkpoint and names the differing key
+    assert main(train_args(crashed, steps, method, extra=extra + ["--set", "agent.units=32"])) == 2
+    err = capsys.readouterr().err
+    assert "another config" in err and "agent.units" in err
+    # a corrupt checkpoint is a user error too (on a copy, so the real one stays intact)
+    broken = tmp_path / "broken"
+    (broken / "ckpt").mkdir(parents=True)
+    data = (crashed / "ckpt" / "latest.pt").read_bytes()
+    (broken / "ckpt" / "latest.pt").write_bytes(data[: len(data) // 2])
+    assert main(train_args(broken, steps, method, extra=extra)) == 2
+    assert "corrupt checkpoint" in capsys.readouterr().err
+
+    assert main(train_args(crashed, steps, method, extra=extra)) == 0   # resume and finish
+    ref_metrics, got_metrics = rows(ref / "metrics.jsonl"), rows(crashed / "metrics.jsonl")
+    assert [r["step"] for r in got_metrics] == [r["step"] for r in ref_metrics]
+    assert strip_timing(got_metrics) == strip_timing(ref_metrics)
+    ref_eval, got_eval = rows(ref / "eval.jsonl"), rows(crashed / "eval.jsonl")
+    assert got_eval == ref_eval
+    assert all(r["iou_mean"] is not None and len(r["ious"]) == 1 for r in got_eval)
+    assert any("mask/iou_fm" in r for r in got_metrics)
+    prov = json.loads((crashed / "provenance.json").read_text())
+    assert len(prov["resumes"]) == 1
+
+
+def test_bench_agent_smoke(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "agent", "--sizes", "tiny", "--batch", "2x8", "--updates", "1",
+                 "--warmup", "0", "--threads", "1", "--json", str(out)]) == 0
+    (result,) = json.loads(out.read_text())
+    assert result["size"] == "tiny" and result["s_per_update"] > 0
+    assert result["tflop_per_update"] > 0 and 0 < result["peak_fraction"] < 1
+    assert "s/update" in capsys.readouterr().out
