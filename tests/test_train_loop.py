@@ -71,6 +71,8 @@ def test_run_folder_contract_and_noop_rerun(tmp_path):
     assert all(len(r["returns"]) == 1 and r["iou_mean"] is None for r in evals)
     done = json.loads((out / "done").read_text())
     assert done["steps"] == 300 and done["evals"] == 3
+    # a qualitative dump per eval once replay holds frames (none at step 0)
+    assert sorted(p.name for p in (out / "qual").glob("*.png")) == ["step00000200.png", "step00000300.png"]
     before = (out / "metrics.jsonl").read_bytes()
     assert main(train_args(out, steps=300, method="dreamer-star")) == 0   # done: a no-op
     assert (out / "metrics.jsonl").read_bytes() == before

@@ -89,6 +89,19 @@ class Replay:
             out["is_first"][:, 0] = True
         return out
 
+    def latest(self, length: int) -> dict:
+        """The most recent window of `length` transitions as (1, T, ...) arrays; draws no
+        random numbers (used for qualitative dumps without disturbing training)."""
+        length = min(length, len(self))
+        index = np.arange(self.count - length, self.count)
+        chunk_of, offset = np.divmod(index, self.chunk)
+        keys = next(iter(self.chunks.values())).keys()
+        out = {key: np.stack([self.chunks[int(c)][key][o] for c, o in zip(chunk_of, offset)])[None]
+               for key in keys}
+        if "is_first" in out:
+            out["is_first"][:, 0] = True
+        return out
+
     # --- checkpoint -----------------------------------------------------------------------
     def state_dict(self) -> dict:
         index, offset = divmod(self.count, self.chunk)

@@ -24,13 +24,14 @@ import numpy as np
 import torch
 import yaml
 
-from sd.agent.agent import Agent
+from sd.agent.agent import Agent, to_torch
 from sd.agent.config import RunConfig, config_differences, default_threads, to_dict
 from sd.agent.driver import Driver, episode_seed, evaluate, make_env
 from sd.agent.replay import Replay
 from sd.agent.runlog import Averager, RunLog, atomic_write_text, provenance
 from sd.errors import UserError, unknown
 from sd.method import MethodSpec, load_method
+from sd.viz import grid, save_png
 
 CKPT_VERSION = 1
 
@@ -74,6 +75,17 @@ def _transition(obs, keys, action, reward, first, last, terminal) -> dict:
     step.update(action=action, reward=np.float32(reward), is_first=first, is_last=last,
                 is_terminal=terminal)
     return step
+
+
+@torch.no_grad()
+def dump_qualitative(agent: Agent, replay: Replay, path: Path, step: int, frames: int = 8) -> None:
+    """PNG rows (observation, GT mask, mask_FM, mask-head output, RGB target, RGB
+    prediction) for the latest replayed frames: the paper's qualitative figure, per eval."""
+    batch = to_torch(replay.latest(32), agent.device)
+    gen = torch.Generator(agent.device).manual_seed(step)   # not the training generator
+    _, ctx, _ = agent.wm.loss(batch, gen)
+    rows, labels = agent.wm.objective.qualitative_rows(ctx["feat"], ctx["rgb"].float(), batch, frames)
+    save_png(grid(rows, labels, scale=2), path)
 
 
 def load_checkpoint(path: Path) -> dict:
@@ -176,6 +188,8 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
         gen = torch.Generator(agent.device).manual_seed(episode_seed(cfg.seed, "eval", c.evals, 1_000_000))
         result = evaluate(agent, eval_driver, cfg.eval_episodes, seeds, cfg.eval_policy, gen)
         log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
+        if len(replay) >= 2:
+            dump_qualitative(agent, replay, out / "qual" / f"step{c.step:08d}.png", c.step)
         c.evals += 1
         c.last_eval_step = c.step
 

@@ -1,0 +1,196 @@
+"""The common interface of mask sources, the spec-string parser, and the loader.
+
+A mask source turns observations into binary task-relevance masks `mask_fm`. Three kinds
+plug into the same interface (spec strings as used in method names `sd-approx@SPEC`):
+
+    segformer-N         SegFormer MiT-b0 fitted on N examples (offline substitute trained
+                        from the examples alone unless pretrained weights were given)
+    persam-1            PerSAM, training-free one-shot personalisation of SAM
+    corrupt-OPS         the GT mask corrupted in controlled ways (see sd.masks.corrupted)
+
+Learned models (segformer, persam) are fitted once by `sd masks fit` into a model
+directory (one per task x model x N x seed) and loaded from it by every training run.
+A model directory holds `model.json` (written last, atomically) and the weights.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import re
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from sd.errors import UserError, unknown
+
+MODEL_FILE = "model.json"
+
+# kind -> (module, class); imported lazily so corrupt-* never pulls in torch/transformers.
+_KINDS = {
+    "segformer": ("sd.masks.segformer", "SegformerMaskModel"),
+    "persam": ("sd.masks.persam", "PerSamMaskModel"),
+    "corrupt": ("sd.masks.corrupted", "CorruptedGT"),
+}
+FITTED_KINDS = ("segformer", "persam")
+_SPEC_FORMS = ("segformer-N", "persam-1", "corrupt-drop0.3", "corrupt-erode1",
+               "corrupt-dilate2", "corrupt-flicker0.2", "corrupt-drop0.2+erode1")
+
+
+@dataclass(frozen=True)
+class MaskSpec:
+    """A parsed spec string."""
+    text: str                       # the spec as written, e.g. "segformer-5"
+    kind: str                       # segformer | persam | corrupt
+    n_examples: int | None = None   # segformer-N / persam-1: examples the model is fitted on
+    corruptions: tuple = ()         # corrupt-*: ((op, value), ...) in the order written
+
+
+def parse_spec(text: str) -> MaskSpec:
+    """`segformer-5` / `persam-1` / `corrupt-drop0.2+erode1` -> MaskSpec; UserError otherwise."""
+    text = str(text).strip()
+    kind, _, rest = text.partition("-")
+    if kind not in _KINDS:
+        raise UserError(f"unknown mask model {text!r}; valid forms: {', '.join(_SPEC_FORMS)}")
+    if kind == "corrupt":
+        from sd.masks.corrupted import parse_corruptions
+        return MaskSpec(text=text, kind=kind, corruptions=parse_corruptions(rest, text))
+    if not re.fullmatch(r"[1-9][0-9]*", rest):
+        raise UserError(f"mask model {text!r}: expected {kind}-N with N the number of "
+                        f"examples (a positive integer), e.g. {kind}-{1 if kind == 'persam' else 5}")
+    n = int(rest)
+    if kind == "persam" and n != 1:
+        raise UserError(f"mask model {text!r}: PerSAM is one-shot; the only valid form is persam-1")
+    return MaskSpec(text=text, kind=kind, n_examples=n)
+
+
+class MaskModel:
+    """Common interface of mask sources.
+
+    Arrays: images (N, H, W, 3) uint8; masks (N, H, W) bool; parts (N, H, W) uint8 with
+    0 = not relevant and k >= 1 = relevant part k. Learned models never look at
+    `gt_masks`/`parts` in `predict` (they are accepted so every source has one signature);
+    corrupted-GT sources need them.
+    """
+    spec: str = ""        # spec string, e.g. "segformer-5"
+    name: str = ""        # spec plus what it really is, e.g. "segformer-5 (offline, no pretraining)"
+    needs_fit: bool = False
+
+    def fit(self, images: np.ndarray, masks: np.ndarray) -> dict:
+        """Adapt to examples; returns a summary (losses, wall time). No-op for corrupt-*."""
+        return {}
+
+    def predict(self, images: np.ndarray, *, gt_masks: np.ndarray | None = None,
+                parts: np.ndarray | None = None) -> np.ndarray:
+        """(B, H, W, 3) uint8 -> (B, H, W) bool."""
+        raise NotImplementedError
+
+    def save(self, directory) -> None:
+        raise NotImplementedError
+
+    @classmethod
+    def load(cls, directory) -> "MaskModel":
+        raise NotImplementedError
+
+
+# ----------------------------------------------------------------------------------------
+# model.json and atomic writes
+# ----------------------------------------------------------------------------------------
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write via a temp file in the same folder + os.replace, so readers never see half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o644)                 # mkstemp makes 0600; results are for everyone
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_json(path, obj) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def write_model_json(directory, info: dict) -> None:
+    """Write `model.json` last: its presence marks a complete model directory."""
+    for key in ("spec", "name", "label", "kind"):
+        if key not in info:
+            raise ValueError(f"model.json needs {key!r}")
+    atomic_write_json(Path(directory) / MODEL_FILE, info)
+
+
+def read_model_json(directory) -> dict:
+    path = Path(directory) / MODEL_FILE
+    if not path.is_file():
+        raise UserError(f"{directory} is not a fitted mask model (no {MODEL_FILE}); make one with "
+                        "`sd masks fit --model segformer|persam --examples DIR --out DIR`")
+    try:
+        info = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"corrupt {path}: {exc}") from None
+    if not isinstance(info, dict) or info.get("kind") not in _KINDS:
+        raise UserError(f"corrupt {path}: 'kind' must be one of {', '.join(sorted(_KINDS))}")
+    return info
+
+
+def mask_model_label(model_dir) -> str:
+    """The display name of a fitted model (for tables and legends) without loading weights,
+    e.g. 'segformer-5 (offline, no pretraining)'."""
+    return read_model_json(model_dir)["name"]
+
+
+# ----------------------------------------------------------------------------------------
+# loading
+# ----------------------------------------------------------------------------------------
+
+def model_class(kind: str):
+    if kind not in _KINDS:
+        raise unknown("mask model kind", kind, _KINDS)
+    module, cls = _KINDS[kind]
+    return getattr(importlib.import_module(module), cls)
+
+
+def load_mask_source(spec: str, *, model_dir=None, seed: int = 0) -> MaskModel:
+    """A ready-to-predict mask source for `spec`.
+
+    corrupt-* need no model_dir (they corrupt the gt_masks/parts given to predict,
+    deterministically given `seed`). segformer-N / persam-1 load the fitted model in
+    model_dir (written by `sd masks fit`); its spec must match."""
+    parsed = parse_spec(spec)
+    if parsed.kind == "corrupt":
+        return model_class("corrupt")(parsed.text, seed=seed)
+    how = (f"`sd masks examples --task TASK --n {parsed.n_examples} --seed S --out EX` then "
+           f"`sd masks fit --model {parsed.kind} --examples EX --out DIR`")
+    if model_dir is None:
+        raise UserError(f"mask model {spec!r} needs a fitted model directory (model_dir); make one with {how}")
+    if not Path(model_dir).is_dir():
+        raise UserError(f"mask model directory {model_dir} does not exist; make it with {how}")
+    info = read_model_json(model_dir)
+    if info["spec"] != parsed.text:
+        raise UserError(f"mask model directory {model_dir} holds {info['spec']!r}, not {spec!r}; "
+                        f"make a {spec} model with {how}")
+    return model_class(parsed.kind).load(model_dir)
+
+
+def make_obs_hook(source: MaskModel) -> Callable[[dict], dict]:
+    """obs (keys image (H,W,3) uint8, mask (H,W) bool, parts (H,W) uint8) -> a shallow copy
+    with `mask_fm` (H,W) bool added. Used at collection time for train and eval envs."""
+    def add_mask_fm(obs: dict) -> dict:
+        gt, parts = obs.get("mask"), obs.get("parts")
+        mask_fm = source.predict(
+            obs["image"][None],
+            gt_masks=None if gt is None else gt[None],
+            parts=None if parts is None else parts[None])[0]
+        out = dict(obs)
+        out["mask_fm"] = mask_fm
+        return out
+    add_mask_fm.source = source
+    return add_mask_fm

@@ -1,0 +1,110 @@
+"""Quality report of a mask source: IoU / precision / recall against the simulator's GT mask
+on held-out distracted frames (test-split videos, unseen by example collection and
+fitting), plus wall time to fit (from model.json) and to predict.
+
+Test frames: a uniform-random agent, every `stride`-th agent step, a fresh episode every
+`per_episode` frames; simulator seeds are offset so they never coincide with the example
+seeds. Deterministic given (task, frames, seed).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+import time
+
+import numpy as np
+import torch
+
+from sd.masks.base import MaskModel, atomic_write_bytes
+
+TEST_SEED_OFFSET = 10_000_000   # test episodes' reset seeds start here (examples use seed*1000+i)
+STRIDE = 5                      # agent steps between test frames (consecutive frames are near-copies)
+PER_EPISODE = 40                # frames per episode: 200 agent steps, within every task's episode
+CSV_FIELDS = ("task", "spec", "name", "label", "n_examples", "seed", "frames", "iou", "precision",
+              "recall", "frame_iou_mean", "frame_iou_p10", "empty_pred_frac", "fit_seconds",
+              "predict_batch_size", "predict_seconds_per_batch", "predict_ms_per_frame_batch1",
+              "torch_threads", "load_avg_1min", "model_dir")
+
+
+def collect_test_frames(task: str, frames: int, seed: int = 0, *, videos=None, image_size: int = 64,
+                        relevance: str = "default", stride: int = STRIDE,
+                        per_episode: int = PER_EPISODE):
+    """-> images (F,H,W,3) uint8, masks (F,H,W) bool, parts (F,H,W) uint8 from the test split."""
+    import sd.envs
+    env = sd.envs.make(task, distracted=True, split="test", seed=TEST_SEED_OFFSET + seed,
+                       image_size=image_size, action_repeat=2, relevance=relevance, videos=videos)
+    rng = np.random.default_rng([TEST_SEED_OFFSET, seed])
+    images, masks, parts = [], [], []
+    try:
+        episode = 0
+        while len(images) < frames:
+            obs, _ = env.reset(seed=TEST_SEED_OFFSET + seed * 1000 + episode)
+            episode += 1
+            for _ in range(min(per_episode, frames - len(images))):
+                done = False
+                for _ in range(stride):
+                    obs, _, terminated, truncated, _ = env.step(
+                        rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+                    if terminated or truncated:
+                        done = True
+                        break
+                images.append(obs["image"]); masks.append(obs["mask"]); parts.append(obs["parts"])
+                if done:
+                    break
+    finally:
+        env.close()
+    return np.stack(images), np.stack(masks), np.stack(parts)
+
+
+def mask_stats(pred: np.ndarray, truth: np.ndarray) -> dict:
+    """Pooled IoU/precision/recall over all pixels of (F,H,W) bool arrays, plus per-frame IoU
+    summaries. Empty denominators count as perfect (nothing to find / nothing claimed)."""
+    tp = np.count_nonzero(pred & truth)
+    fp = np.count_nonzero(pred & ~truth)
+    fn = np.count_nonzero(~pred & truth)
+    ratio = lambda a, b: a / b if b else 1.0
+    inter = (pred & truth).sum((1, 2))
+    union = (pred | truth).sum((1, 2))
+    frame_iou = np.where(union > 0, inter / np.maximum(union, 1), 1.0)
+    return {"iou": ratio(tp, tp + fp + fn), "precision": ratio(tp, tp + fp),
+            "recall": ratio(tp, tp + fn), "frame_iou_mean": float(frame_iou.mean()),
+            "frame_iou_p10": float(np.percentile(frame_iou, 10)),
+            "empty_pred_frac": float((pred.sum((1, 2)) == 0).mean())}
+
+
+def evaluate(source: MaskModel, images, masks, parts, *, batch_size: int = 32,
+             batch1_frames: int = 20) -> tuple[dict, np.ndarray]:
+    """Predict every frame in batches of `batch_size`; time those batches and `batch1_frames`
+    single-frame calls (the per-step cost of the training-time obs hook).
+    Returns (metrics, predictions (F,H,W) bool)."""
+    preds, batch_times = [], []
+    for start in range(0, len(images), batch_size):
+        sl = slice(start, start + batch_size)
+        t = time.perf_counter()
+        preds.append(source.predict(images[sl], gt_masks=masks[sl], parts=parts[sl]))
+        if len(images[sl]) == batch_size:
+            batch_times.append(time.perf_counter() - t)
+    pred = np.concatenate(preds)
+    if pred.shape != masks.shape or pred.dtype != bool:
+        raise RuntimeError(f"{source.name} predicted {pred.shape} {pred.dtype}; expected {masks.shape} bool")
+    k = min(batch1_frames, len(images))
+    t = time.perf_counter()
+    for i in range(k):
+        source.predict(images[i:i + 1], gt_masks=masks[i:i + 1], parts=parts[i:i + 1])
+    batch1 = (time.perf_counter() - t) / max(k, 1)
+    out = mask_stats(pred, masks)
+    out.update({"frames": len(images), "predict_batch_size": batch_size,
+                "predict_seconds_per_batch": float(np.median(batch_times)) if batch_times else float("nan"),
+                "predict_ms_per_frame_batch1": batch1 * 1000,
+                "torch_threads": torch.get_num_threads(), "load_avg_1min": os.getloadavg()[0]})
+    return out, pred
+
+
+def write_csv(rows: list[dict], path) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=CSV_FIELDS, extrasaction="ignore")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (f"{v:.4f}" if isinstance(v, float) else v) for k, v in row.items()})
+    atomic_write_bytes(path, buf.getvalue().encode())
