@@ -3,16 +3,19 @@
 # 2 seeds. The budget is far below the paper's 1M steps: the tables say so.
 # Budget knobs (steps, size, train_ratio, eval cadence, segformer_steps) aim at the whole
 # study finishing in under 30 minutes on 2 CPU cores. Measured on a shared 2-core machine
-# (load ~4.5): one tiny 4,000-step run with 3 evaluations x 2 episodes took 220 s; the
-# SegFormer fit costs ~1-3 s per optimiser step on CPU, so it gets 200 steps here.
+# (load ~4.5): one tiny 4,000-step run with 4 evaluations x 2 episodes took 220 s (SD-GT)
+# and 593 s (SD-approx: SegFormer runs on every frame, train and eval), projecting ~38 min
+# for the study; evaluation episodes (1,000 env steps each) were most of it, so the budget is
+# 3,000 steps with 3 evaluations (~28 min projected at that load). The SegFormer fit costs
+# ~0.3-0.5 s per optimiser step on CPU, so it gets 200 steps here.
 description: >-
   quick profile: a laptop-CPU study, far below the paper's budget (1M env steps, size s,
   4 seeds); compare methods only against each other
 seeds: [0, 1]
 run:
   size: tiny
-  steps: 4000
-  eval_every: 1000
+  steps: 3000
+  eval_every: 1500
   eval_episodes: 2
   train_ratio: 64
   render_quality: fast
