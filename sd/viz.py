@@ -3,11 +3,12 @@ Pure numpy + Pillow so it works in headless runs without a plotting backend."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw
+
+from sd.atomic import atomic_write
 
 
 def to_rgb(frame: np.ndarray) -> np.ndarray:
@@ -47,14 +48,4 @@ def grid(rows: list[list[np.ndarray]], row_labels: list[str] | None = None,
 
 def save_png(image: np.ndarray, path: str | os.PathLike) -> Path:
     """Atomic PNG write (temp file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
-    try:
-        Image.fromarray(image).save(tmp, format="PNG")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return atomic_write(path, lambda f: Image.fromarray(image).save(f, format="PNG"))

@@ -13,17 +13,9 @@ import subprocess
 import time
 from pathlib import Path
 
+from sd.atomic import atomic_write_text  # noqa: F401 (used here and re-exported)
+
 LOG_FILES = ("metrics.jsonl", "eval.jsonl")
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def clean(value):

@@ -140,7 +140,7 @@ def run_bench(*, tasks=None, qualities=("default", "fast"), modes=MODES, steps: 
     load1 = os.getloadavg()
     print(f"load average at end {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
     if out_json:
-        from sd.envs.atomic import atomic_write_text
+        from sd.atomic import atomic_write_text
         atomic_write_text(out_json, json.dumps({"rows": rows, "load_start": load0,
                                                  "load_end": load1, "steps": steps}, indent=2))
     return rows

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sd.envs.atomic import atomic_write
+from sd.atomic import atomic_write
 from sd.errors import UserError
 
 COLUMNS = ("clean", "distracted", "GT mask", "masked target", "parts")

@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from sd.envs.atomic import atomic_write
+from sd.atomic import atomic_write
 from sd.errors import UserError, unknown
 
 SPLITS = ("train", "test")

@@ -18,7 +18,6 @@ import importlib
 import json
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -26,6 +25,7 @@ from typing import Callable
 import numpy as np
 
 from sd.errors import UserError, unknown
+from sd.atomic import atomic_write_bytes, atomic_write_json  # noqa: F401 (re-exported)
 
 MODEL_FILE = "model.json"
 
@@ -97,27 +97,8 @@ class MaskModel:
 
 
 # ----------------------------------------------------------------------------------------
-# model.json and atomic writes
+# model.json
 # ----------------------------------------------------------------------------------------
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write via a temp file in the same folder + os.replace, so readers never see half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)                 # mkstemp makes 0600; results are for everyone
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
-
 
 def write_model_json(directory, info: dict) -> None:
     """Write `model.json` last: its presence marks a complete model directory."""
