@@ -39,7 +39,7 @@ if any(fit[1] == "persam" for fit in study.mask_fits()) and not (
 
 # Jobs run this interpreter's `sd` (the .venv need not be activated).
 PYTHON = sys.executable
-RESULTS = paths.RESULTS
+RESULTS = study.results
 
 report: "workflow/report/workflow.rst"
 

@@ -46,6 +46,7 @@ class Run:
     baseline: bool = False
     mask: MaskSpec | None = None                           # the @SPEC, if any
     mask_seed: int | None = None                           # seed of the fitted mask model
+    results: str = paths.RESULTS                           # the study's results root
 
     @property
     def key(self) -> tuple[str, str, int]:
@@ -53,7 +54,7 @@ class Run:
 
     @property
     def dir(self) -> str:
-        return paths.run_dir(self.task, self.method, self.seed)
+        return paths.run_dir(self.task, self.method, self.seed, self.results)
 
     @property
     def done(self) -> str:
@@ -63,7 +64,8 @@ class Run:
     def mask_model_dir(self) -> str | None:
         if self.mask is None or self.mask.kind not in FITTED_KINDS:
             return None
-        return paths.mask_model_dir(self.task, self.mask.kind, self.mask.n_examples, self.mask_seed)
+        return paths.mask_model_dir(self.task, self.mask.kind, self.mask.n_examples,
+                                    self.mask_seed, self.results)
 
     def record(self) -> dict:
         """Plain dict for Snakemake params / analysis scripts."""
@@ -75,6 +77,11 @@ class Study:
     profile: str
     config: dict                      # validated, with schema defaults filled in
     runs: dict                        # (task, method, seed) -> Run, in config order
+
+    @property
+    def results(self) -> str:
+        """Root folder of everything this study writes (runs, masks, tables, figures)."""
+        return self.config["results"]
 
     @property
     def experiments(self) -> dict:
@@ -123,7 +130,7 @@ class Study:
         return sorted(sources)
 
     def mask_eval_csv(self, task: str, spec: str, seed: int) -> str:
-        return f"{paths.RESULTS}/masks/{paths.task_slug(task)}/{spec}/seed{seed}/eval.csv"
+        return f"{self.results}/masks/{paths.task_slug(task)}/{spec}/seed{seed}/eval.csv"
 
     def budget_lines(self, experiments) -> list[str]:
         """One line per experiment: what budget produced its runs (printed under tables)."""
@@ -300,6 +307,7 @@ def _expand_runs(study: dict, where: str) -> dict:
                     runs[key] = Run(
                         task=task, method=method, seed=seed, settings=settings,
                         experiments=(exp_name,), baseline=method in study["baselines"],
+                        results=study["results"],
                         mask=mask, mask_seed=(seed if mask_seed == "run" else mask_seed)
                         if mask is not None and mask.kind in FITTED_KINDS else None)
     return runs

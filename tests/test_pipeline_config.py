@@ -55,6 +55,11 @@ def test_quick_and_smoke_profiles():
     kinds = {r.mask.kind for r in smoke.runs.values() if r.mask}
     assert kinds == {"segformer", "corrupt"}        # a fitted mask model and a corrupted source
     assert smoke.config["analysis"]["final_fraction"] == 0.1   # schema default filled in
+    # each profile keeps its own results root: smoke's finished runs are not quick's
+    assert quick.results == "results" and smoke.results == "results/smoke"
+    assert quick.runs[("dmc/cartpole-swingup", "dreamer", 0)].dir == "results/runs/dmc-cartpole-swingup/dreamer/seed0"
+    assert smoke.runs[("dmc/cartpole-swingup", "dreamer", 0)].dir.startswith("results/smoke/runs/")
+    assert smoke.mask_eval_csv("dmc/cartpole-swingup", "segformer-1", 0).startswith("results/smoke/masks/")
 
 
 def test_command_line_keys_override_the_profile():
@@ -69,7 +74,7 @@ def exp(**experiment):
 
 
 @pytest.mark.parametrize("config, message", [
-    ({"profile": "quik"}, "unknown study profile 'quik'; valid: paper, quick, smoke"),
+    ({"profile": "quik"}, "unknown study profile 'quik'; valid: cartpole-sd, paper, quick, smoke"),
     (exp(tasks=["dmc/cheetah-runn"]), "experiments.dmc.tasks: unknown task 'dmc/cheetah-runn'; valid: dmc/cartpole-swingup,"),
     (exp(methods=["sd-aprox"]), "experiments.dmc.methods: unknown method 'sd-aprox'; valid: as-input, dreamer,"),
     (exp(methods=["sd-gt@persam-1"]), "'sd-gt@persam-1' is not valid"),

@@ -70,7 +70,8 @@ def test_smoke_profile_end_to_end(tmp_path):
     snakemake(tmp_path, "-j2", "all", "--config", "profile=smoke", timeout=900)
     elapsed = time.time() - start
     study = load_study({"profile": "smoke"})
-    results = tmp_path / "results"
+    results = tmp_path / study.results
+    assert study.results == "results/smoke"   # its own root: never mixed with quick's runs
     # every run folder holds the contract files
     for run in study.runs.values():
         folder = tmp_path / run.dir
@@ -96,6 +97,6 @@ def test_smoke_profile_end_to_end(tmp_path):
     # finished means finished: nothing left to do, no half-written temp files
     assert "Nothing to be done" in snakemake(tmp_path, "-n", "all", "--config", "profile=smoke")
     assert not [p for p in results.rglob(".*tmp*") if p.is_file()]
-    snakemake(tmp_path, "--report", "results/report.html", "--config", "profile=smoke")
+    snakemake(tmp_path, "--report", "results/smoke/report.html", "--config", "profile=smoke")
     assert (results / "report.html").stat().st_size > 10_000
     print(f"smoke profile: {elapsed:.0f} s, load average {os.getloadavg()[0]:.1f}")

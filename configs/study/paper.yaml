@@ -6,6 +6,8 @@
 description: >-
   paper profile: the paper's budget (DMC 1M env steps; Meta-World 30k/100k/1M by
   difficulty; DreamerV3 size S; 4 seeds; 10 evaluation episodes)
+# Its own results root, so its runs are never taken for another profile's.
+results: results/paper
 seeds: [0, 1, 2, 3]
 run:
   size: s

@@ -5,6 +5,8 @@
 description: >-
   smoke profile: a few hundred env steps per run to exercise the pipeline; the numbers
   mean nothing
+# Its own results root, so its runs are never taken for another profile's.
+results: results/smoke
 seeds: [0, 1]
 run:
   size: tiny

@@ -23,7 +23,7 @@ def study_run(wildcards, method=None):
     key = (wildcards.task, method or wildcards.method, int(wildcards.seed))
     if key not in RUNS_BY_PATH:
         raise UserError(
-            f"results/runs/{key[0]}/{key[1]}/seed{key[2]} is not a run of study profile "
+            f"{RESULTS}/runs/{key[0]}/{key[1]}/seed{key[2]} is not a run of study profile "
             f"{study.profile!r}; add it to an experiment in configs/study/{study.profile}.yaml"
         )
     return RUNS_BY_PATH[key]

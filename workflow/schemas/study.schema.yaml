@@ -15,6 +15,15 @@ properties:
   description:
     type: string
     description: one line printed under every table and in the report
+  results:
+    type: string
+    default: results
+    pattern: "^[A-Za-z0-9_.\\-]+(/[A-Za-z0-9_.\\-]+)*$"
+    description: >
+      root folder (relative to the repository) of everything the study writes: runs/,
+      masks/, aggregate/, tables/, figures/, logs/. Profiles other than the default keep
+      their own (results/smoke, results/paper) so one profile's finished runs are never
+      taken for another's.
   seeds:
     description: default seeds of every experiment
     $ref: "#/$defs/seeds"
@@ -149,7 +158,7 @@ $defs:
       train_ratio:
         type: number
         exclusiveMinimum: 0
-        description: replayed steps per env step (DreamerV3 default 512)
+        description: replayed steps per agent step (decision; DreamerV3 default 512)
       render_quality:
         enum: [default, fast]
         description: default = MuJoCo's shadows and reflections; fast = without them
