@@ -20,4 +20,10 @@ if _os.environ["MUJOCO_GL"] == "egl":
 # before torch is first imported, hence here; a user's value wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+# Reuse freed memory instead of page-faulting fresh mmaps for every large tensor (sd/malloc.py;
+# SD_MALLOC_TUNE=0 turns it off).
+from sd import malloc as _malloc  # noqa: E402
+
+_malloc.tune()
+
 __version__ = "0.1.0"

@@ -49,7 +49,7 @@ def test_user_errors_are_one_line(tmp_path, capsys, override, match):
 
 
 @pytest.mark.slow
-def test_run_folder_contract_and_noop_rerun(tmp_path):
+def test_run_folder_contract_and_noop_rerun(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(train_args(out, steps=300, method="dreamer-star",
                            extra=["--eval-every", "200", "--ckpt-every", "100"])) == 0
@@ -74,7 +74,13 @@ def test_run_folder_contract_and_noop_rerun(tmp_path):
     # a qualitative dump per eval once replay holds frames (none at step 0)
     assert sorted(p.name for p in (out / "qual").glob("*.png")) == ["step00000200.png", "step00000300.png"]
     before = (out / "metrics.jsonl").read_bytes()
-    assert main(train_args(out, steps=300, method="dreamer-star")) == 0   # done: a no-op
+    same = train_args(out, steps=300, method="dreamer-star", extra=["--eval-every", "200"])
+    assert main(same) == 0                                      # done: a no-op
+    assert (out / "metrics.jsonl").read_bytes() == before
+    # a finished run is never passed off as a run of another budget
+    assert main(train_args(out, steps=600, method="dreamer-star", extra=["--eval-every", "200"])) == 2
+    err = capsys.readouterr().err
+    assert "finished run of another config" in err and "steps: 300 -> 600" in err
     assert (out / "metrics.jsonl").read_bytes() == before
 
 

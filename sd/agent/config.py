@@ -124,7 +124,7 @@ class RunConfig:
 
 
 # Run fields that may change between a checkpoint and its resume (they change no result).
-RESUMABLE_CHANGES = {"steps", "device", "threads", "progress", "out"}
+RESUMABLE_CHANGES = {"steps", "device", "threads", "progress", "out", "ckpt_every"}
 CHOICES = {"device": ("cpu", "cuda"), "eval_policy": ("sample", "mode"),
            "render_quality": ("default", "fast"), "agent.precision": ("fp32", "bf16")}
 

@@ -114,6 +114,7 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
     """Train one run into cfg.out; resume it if a checkpoint exists; no-op if done."""
     out = Path(cfg.out)
     if (out / "done").exists():
+        _check_finished_run(out, cfg)
         return json.loads((out / "done").read_text())
     spec = load_method(cfg.method)
     import sd.envs
@@ -307,6 +308,24 @@ def _progress(cfg: RunConfig, initial: int):
     tty = sys.stderr.isatty()
     return tqdm(total=cfg.steps, initial=initial, unit="step", dynamic_ncols=True,
                 mininterval=1.0 if tty else 60.0, desc=f"{cfg.method} {cfg.task} s{cfg.seed}")
+
+
+def _check_finished_run(out: Path, cfg: RunConfig) -> None:
+    """A finished run is reused only by the config that made it: asking a folder that holds
+    a finished 3,000-step run for 24,000 steps (or another size, method, ...) is an error,
+    never a silent reuse of the old numbers."""
+    from sd.agent.config import RESUMABLE_CHANGES, config_differences
+    try:
+        old = yaml.safe_load((out / "config.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        return                                   # an older layout: nothing to compare
+    old = {k: v for k, v in old.items() if k not in ("method_spec", "env", "derived")}
+    diffs = config_differences(old, to_dict(cfg), ignore=RESUMABLE_CHANGES - {"steps"})
+    if diffs:
+        a, b = _flat(old), _flat(to_dict(cfg))
+        shown = "; ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in diffs[:8])
+        raise UserError(f"{out} holds a finished run of another config ({shown}); "
+                        f"use another --out or delete {out} to run it again")
 
 
 def _flat(d):
