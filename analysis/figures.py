@@ -262,9 +262,12 @@ def draw_qualitative(data: Tidy, spec: FigureSpec):
         _no_data(ax, "qualitative frames (qual/*.png)")
         fig.suptitle(spec.title, fontsize=11)
         return fig
-    widths = [img.shape[1] / img.shape[0] for _, img in images]
-    fig, axes = plt.subplots(len(images), 1, figsize=(min(12, 2.2 * max(widths)), 2.4 * len(images)),
-                             squeeze=False)
+    # Drawn at the dump's own pixel size (row labels are small bitmap text that any
+    # downscaling makes unreadable), capped at 16 inches wide.
+    width = min(16.0, max(img.shape[1] for _, img in images) / DPI)
+    heights = [width * img.shape[0] / img.shape[1] + 0.35 for _, img in images]
+    fig, axes = plt.subplots(len(images), 1, figsize=(width, sum(heights) + 0.4), squeeze=False,
+                             gridspec_kw={"height_ratios": heights})
     for ax, (title, img) in zip(axes[:, 0], images):
         ax.imshow(img, interpolation="nearest")
         ax.set_title(title, fontsize=9)
