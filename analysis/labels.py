@@ -29,6 +29,28 @@ _BASE_TEX = {
     "no-sg": "No SG",
 }
 _MODEL = {"persam": "PerSAM", "segformer": "SegFormer"}
+# Mask models that, without pretrained weights, are offline substitutes (sd masks fit
+# --weights unset: SegFormer's architecture trained from the N examples alone). Their
+# labels carry OFFLINE_MARK so no table or legend passes them off as the paper's pretrained
+# models. A study that sets masks.weights.<model> calls set_pretrained([model]).
+OFFLINE_CAPABLE = ("segformer",)
+OFFLINE_MARK = " (offline)"
+OFFLINE_NOTE = ("(offline) = the SegFormer MiT-b0 architecture trained from the N examples "
+                "alone, without pretraining: an offline substitute for the paper's pretrained "
+                "model (set masks.weights.segformer to use pretrained weights).")
+_offline = set(OFFLINE_CAPABLE)
+
+
+def set_pretrained(models) -> None:
+    """Mark which mask models have pretrained weights in this study (the rest of
+    OFFLINE_CAPABLE are labelled offline)."""
+    _offline.clear()
+    _offline.update(set(OFFLINE_CAPABLE) - set(models))
+
+
+def is_offline(method: str) -> bool:
+    spec = method.partition("@")[2] or ("segformer-5" if method.startswith("sd-approx") else "")
+    return spec.partition("-")[0] in _offline
 
 
 def task_label(task: str) -> str:
@@ -45,27 +67,30 @@ def _spec_parts(spec: str) -> tuple[str, str | None]:
 
 
 def method_label(method: str) -> str:
+    mark = OFFLINE_MARK if is_offline(method) else ""
     base, _, spec = method.partition("@")
     if base == "sd-approx":
         model, n = _spec_parts(spec or "segformer-5")
-        return f"SD^{model}_{n}" if n else f"SD^{model}"
+        return (f"SD^{model}_{n}" if n else f"SD^{model}") + mark
     label = _BASE.get(base, base)
     if spec:
         model, n = _spec_parts(spec)
-        label += f" ({model}_{n})" if n else f" ({model})"
+        label += f" ({model}_{n}{', offline' if mark else ''})" if n else f" ({model})"
     return label
 
 
 def method_label_tex(method: str) -> str:
+    mark = OFFLINE_MARK if is_offline(method) else ""
     base, _, spec = method.partition("@")
     if base == "sd-approx":
         model, n = _spec_parts(spec or "segformer-5")
         sub = f"_{{{n}}}" if n else ""
-        return rf"SD$^{{\textrm{{{tex_escape(model)}}}}}{sub}$"
+        return rf"SD$^{{\textrm{{{tex_escape(model)}}}}}{sub}$" + mark
     label = _BASE_TEX.get(base, tex_escape(base))
     if spec:
         model, n = _spec_parts(spec)
-        label += rf" ($\textrm{{{tex_escape(model)}}}_{{{n}}}$)" if n else f" ({tex_escape(model)})"
+        off = ", offline" if mark else ""
+        label += rf" ($\textrm{{{tex_escape(model)}}}_{{{n}}}${off})" if n else f" ({tex_escape(model)})"
     return label
 
 

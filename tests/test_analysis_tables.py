@@ -6,7 +6,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from analysis import pipeline, stats, tables
+from analysis import labels, pipeline, stats, tables
 from analysis.aggregate import discover_runs, load_runs
 
 DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
@@ -91,3 +91,29 @@ def test_aggregate_csvs(tmp_path):
     assert iou[("dmc/cartpole-swingup", "sd-approx@persam-1", 1)] == pytest.approx(0.8)
     assert math.isnan(iou[("dmc/cartpole-swingup", "dreamer", 0)])   # no mask at all
     assert len(pd.read_csv(out["evals"])) == 29 * 20
+
+
+def test_offline_segformer_is_labelled_as_such_unless_pretrained():
+    # issue 5: the offline substitute is never passed off as the paper's pretrained model
+    assert labels.method_label("sd-approx@segformer-5") == "SD^SegFormer_5 (offline)"
+    assert labels.method_label("naive-l2@segformer-10") == "Naive L2 (SegFormer_10, offline)"
+    assert "(offline)" in labels.method_label_tex("sd-approx@segformer-5")
+    assert labels.method_label("sd-approx@persam-1") == "SD^PerSAM_1"   # PerSAM needs weights
+    try:
+        labels.set_pretrained(["segformer"])    # a study with masks.weights.segformer set
+        assert labels.method_label("sd-approx@segformer-5") == "SD^SegFormer_5"
+    finally:
+        labels.set_pretrained([])
+
+
+def test_table_of_an_offline_method_explains_the_mark(tmp_path):
+    params = {"runs": discover_runs(DATA_RUNS), "spec": {"title": "T"},
+              "methods": ["sd-gt", "sd-approx@segformer-5"], "tasks": TASKS, "profile": "test",
+              "description": "d", "budget": ["b"], "analysis": ANALYSIS}
+    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    pipeline.make_table(params, out)
+    md = out["md"].read_text()
+    assert "SD^SegFormer_5 (offline)" in md and labels.OFFLINE_NOTE in md
+    pipeline.make_table({**params, "pretrained": ["segformer"]}, out)
+    assert "(offline)" not in out["md"].read_text()
+    labels.set_pretrained([])

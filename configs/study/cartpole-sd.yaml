@@ -1,10 +1,13 @@
-# Issue-4 evidence on CPU: SD-GT vs Dreamer on distracted cartpole-swingup (RESULTS.md).
+# Issue-4 evidence on CPU: SD-GT vs Dreamer on distracted cartpole-swingup, with Dreamer on
+# the clean env as a reference (RESULTS.md).
 #   snakemake -j2 tables figures --config profile=cartpole-sd
 # A small model and a few tens of thousands of env steps: ~20 min per run on one core of
-# the 2-core dev machine, two runs at a time. Far below the paper's budget (1M env steps,
-# size S, train ratio 512, batch 16 x 64): compare the two methods only with each other.
+# the 2-core dev machine, two runs at a time (~75 min for the six). Far below the paper's
+# budget (1M env steps, size S, train ratio 512, batch 16 x 64): compare the methods only
+# with each other.
 description: >-
-  cartpole-sd profile: SD-GT vs Dreamer on distracted cartpole-swingup, tiny model,
+  cartpole-sd profile: SD-GT vs Dreamer on distracted cartpole-swingup (and Dreamer on the
+  clean env), tiny model,
   24k env steps, train ratio 64 with batch 16 x 32 (the paper: 1M steps, size s, 512, 16 x 64)
 results: results/cartpole-sd
 seeds: [0, 1]
@@ -23,7 +26,9 @@ experiments:
   cartpole:
     description: distracted cartpole-swingup (video backgrounds; test-split videos at evaluation)
     tasks: [dmc/cartpole-swingup]
-    methods: [dreamer, sd-gt]
+    # dreamer-star (clean env, no videos) is the budget check: does the agent learn the
+    # task from pixels at all at this budget when nothing distracts it?
+    methods: [dreamer, sd-gt, dreamer-star]
 tables:
   final:
     title: Final test return, distracted cartpole-swingup (cartpole-sd profile)

@@ -20,6 +20,8 @@ def analysis_params(spec, runs):
         "description": study.config["description"],
         "budget": study.budget_lines(exps),
         "analysis": study.config["analysis"],
+        # mask models given pretrained weights; the others' labels say "(offline)"
+        "pretrained": sorted(m for m, w in study.config["masks"]["weights"].items() if w),
         "methods": spec.get("methods") or list(dict.fromkeys(m for e in exps for m in study.experiments[e]["methods"])),
         "tasks": spec.get("tasks") or list(dict.fromkeys(t for e in exps for t in study.experiments[e]["tasks"])),
     }
