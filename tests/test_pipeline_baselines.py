@@ -77,7 +77,8 @@ def test_throwaway_baseline_appears_in_the_dag(workflow_copy):
     repo, study = workflow_copy
     _, text = snakemake(repo, study, "-n", "tables")
     assert text.count("rule baseline_throwaway:") == 2           # seeds 0 and 1
-    assert "results/runs/dmc-cartpole-swingup/throwaway/seed1/done" in text
+    # the smoke profile keeps its own results root
+    assert "results/smoke/runs/dmc-cartpole-swingup/throwaway/seed1/done" in text
     assert "rule train:" not in text
 
 
@@ -96,7 +97,7 @@ def test_unlisted_baseline_folder_is_not_used(workflow_copy):
 def test_throwaway_baseline_reaches_the_table(workflow_copy):
     repo, study = workflow_copy
     work, _ = snakemake(repo, study, "-j2", "tables")
-    md = (work / "results/tables/b.md").read_text()
+    md = (work / "results/smoke/tables/b.md").read_text()
     # seeds 0 and 1 return 42 and 43: mean 42.5, SEM 0.5
     assert "| Cartpole Swingup | **42.5 ± 0.5** |" in md
     assert "throwaway" in md.splitlines()[2]
