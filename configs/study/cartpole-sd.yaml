@@ -31,12 +31,12 @@ experiments:
     methods: [dreamer, sd-gt, dreamer-star]
 tables:
   final:
-    title: Final test return, distracted cartpole-swingup (cartpole-sd profile)
+    title: Final test return on cartpole-swingup, distracted (Dreamer* - clean env) (cartpole-sd profile)
     experiments: [cartpole]
 figures:
   curves:
     kind: curves
-    title: Test return on distracted cartpole-swingup
+    title: Test return on cartpole-swingup, distracted (Dreamer* - clean env)
     experiments: [cartpole]
   qualitative:
     kind: qualitative
