@@ -2,6 +2,7 @@
 "SD^PerSAM_1" (Markdown/plots) or "SD$^{\\textrm{PerSAM}}_{1}$" (LaTeX), as in the paper."""
 from __future__ import annotations
 
+import contextlib
 import functools
 import re
 from pathlib import Path
@@ -46,6 +47,24 @@ def set_pretrained(models) -> None:
     OFFLINE_CAPABLE are labelled offline)."""
     _offline.clear()
     _offline.update(set(OFFLINE_CAPABLE) - set(models))
+
+
+@contextlib.contextmanager
+def pretrained(models):
+    """set_pretrained(models) for the duration of a table or figure, then back as it was,
+    so one study's weights never leak into the labels of the next output drawn."""
+    saved = set(_offline)
+    set_pretrained(models)
+    try:
+        yield
+    finally:
+        _offline.clear()
+        _offline.update(saved)
+
+
+def offline_note(methods) -> str | None:
+    """OFFLINE_NOTE if any of `methods` is labelled offline (for table notes and footnotes)."""
+    return OFFLINE_NOTE if any(is_offline(m) for m in methods) else None
 
 
 def is_offline(method: str) -> bool:

@@ -27,8 +27,12 @@ def make_aggregate(records, analysis: dict, out: dict) -> None:
 
 def make_table(params: dict, out: dict) -> tables.Table:
     """out: md, tex, csv, html -> paths."""
+    with labels.pretrained(params.get("pretrained", ())):
+        return _make_table(params, out)
+
+
+def _make_table(params: dict, out: dict) -> tables.Table:
     analysis, spec = params["analysis"], params["spec"]
-    labels.set_pretrained(params.get("pretrained", ()))
     data = load_runs(params["runs"])
     finals = stats.final_scores(data.evals, analysis["final_fraction"])
     summary = stats.summarize(finals, reps=analysis["bootstrap_reps"],
@@ -37,8 +41,8 @@ def make_table(params: dict, out: dict) -> tables.Table:
         fraction=analysis["final_fraction"], profile=params["profile"],
         description=params["description"], budget=params["budget"],
         n_seeds=summary["n_seeds"].tolist() or [0])
-    if any(labels.is_offline(m) for m in params["methods"]):
-        notes.append(labels.OFFLINE_NOTE)
+    if note := labels.offline_note(params["methods"]):
+        notes.append(note)
     table = tables.build_table(summary, title=spec["title"], methods=params["methods"],
                                tasks=params["tasks"], reference_columns=spec.get("reference", False),
                                notes=notes)
@@ -51,17 +55,21 @@ def make_table(params: dict, out: dict) -> tables.Table:
 
 def make_figure(params: dict, out_stem: str):
     """Writes out_stem.png and out_stem.pdf."""
+    with labels.pretrained(params.get("pretrained", ())):
+        return _make_figure(params, out_stem)
+
+
+def _make_figure(params: dict, out_stem: str):
     from analysis import figures
 
     spec = params["spec"]
-    labels.set_pretrained(params.get("pretrained", ()))
     data = load_runs(params["runs"])
     fig_spec = figures.FigureSpec(
         kind=spec["kind"], title=spec.get("title", params.get("name", spec["kind"])),
         methods=params["methods"], tasks=params["tasks"],
         final_fraction=params["analysis"]["final_fraction"],
-        footnote=f"study profile {params['profile']}: " + "; ".join(params["budget"])
-        + (" " + labels.OFFLINE_NOTE if any(labels.is_offline(m) for m in params["methods"]) else ""),
+        footnote=" ".join(filter(None, [f"study profile {params['profile']}: " + "; ".join(params["budget"]),
+                                        labels.offline_note(params["methods"])])),
         run_dirs={(r["task"], r["method"], r["seed"]): r["dir"] for r in params["runs"]})
     return figures.render(data, fig_spec, out_stem)
 

@@ -116,4 +116,3 @@ def test_table_of_an_offline_method_explains_the_mark(tmp_path):
     assert "SD^SegFormer_5 (offline)" in md and labels.OFFLINE_NOTE in md
     pipeline.make_table({**params, "pretrained": ["segformer"]}, out)
     assert "(offline)" not in out["md"].read_text()
-    labels.set_pretrained([])

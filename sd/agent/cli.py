@@ -71,6 +71,6 @@ def _bench(args) -> int:
     results = run_bench(args)
     if args.json:
         from pathlib import Path
-        from sd.agent.runlog import atomic_write_text
+        from sd.atomic import atomic_write_text
         atomic_write_text(Path(args.json), json.dumps(results, indent=1))
     return 0

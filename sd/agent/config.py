@@ -229,12 +229,6 @@ def to_dict(cfg) -> dict:
     return dataclasses.asdict(cfg)
 
 
-def from_dict(values: dict) -> RunConfig:
-    values = dict(values)
-    agent = AgentConfig(**values.pop("agent"))
-    return RunConfig(**values, agent=agent)
-
-
 def flatten(tree: dict, prefix: str = "") -> dict:
     flat = {}
     for key, value in tree.items():

@@ -13,10 +13,11 @@ small and a resume reloads exactly the transitions the checkpoint had.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
+
+from sd.atomic import atomic_write
 
 
 class Replay:
@@ -47,11 +48,7 @@ class Replay:
     def _write_chunk(self, index: int) -> None:
         if not self.directory:
             return
-        self.directory.mkdir(parents=True, exist_ok=True)
-        path = self.directory / f"{index:06d}.npz"
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **self.chunks[index])
-        os.replace(tmp, path)
+        atomic_write(self.directory / f"{index:06d}.npz", lambda f: np.savez(f, **self.chunks[index]))
 
     def _evict(self) -> None:
         oldest_kept = (self.count - self.capacity) // self.chunk  # chunks fully out of window
@@ -78,12 +75,14 @@ class Replay:
         out = {}
         chunk_of, offset = np.divmod(index, self.chunk)
         keys = next(iter(self.chunks.values())).keys()
+        # which chunk serves which (b, t): the same for every key, so grouped once
+        groups = [(self.chunks[int(c)], sel, offset[sel])
+                  for c in np.unique(chunk_of) for sel in [chunk_of == c]]
         for key in keys:
             first = self.chunks[int(chunk_of.min())][key]
             arr = np.empty((batch, length, *first.shape[1:]), first.dtype)
-            for c in np.unique(chunk_of):
-                sel = chunk_of == c
-                arr[sel] = self.chunks[int(c)][key][offset[sel]]
+            for chunk, sel, where in groups:
+                arr[sel] = chunk[key][where]
             out[key] = arr
         if "is_first" in out:
             out["is_first"][:, 0] = True

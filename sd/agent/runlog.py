@@ -13,7 +13,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from sd.atomic import atomic_write_text  # noqa: F401 (used here and re-exported)
+from sd.atomic import atomic_write_text
 
 LOG_FILES = ("metrics.jsonl", "eval.jsonl")
 
@@ -73,10 +73,7 @@ class RunLog:
             path = self.out / name
             rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
             if rows:
-                frame = pd.DataFrame(rows)
-                tmp = path.with_name(f".{path.stem}.csv.tmp")
-                frame.to_csv(tmp, index=False)
-                os.replace(tmp, path.with_suffix(".csv"))
+                atomic_write_text(path.with_suffix(".csv"), pd.DataFrame(rows).to_csv(index=False))
 
 
 class Averager:

@@ -25,10 +25,12 @@ import torch
 import yaml
 
 from sd.agent.agent import Agent, to_torch
-from sd.agent.config import RunConfig, config_differences, default_threads, to_dict
+from sd.agent.config import (RESUMABLE_CHANGES, RunConfig, config_differences, default_threads,
+                             flatten, to_dict)
 from sd.agent.driver import Driver, episode_seed, evaluate, make_env
 from sd.agent.replay import Replay
-from sd.agent.runlog import Averager, RunLog, atomic_write_text, provenance
+from sd.agent.runlog import Averager, RunLog, provenance
+from sd.atomic import atomic_write, atomic_write_text
 from sd.errors import UserError, unknown
 from sd.method import MethodSpec, load_method
 from sd.viz import grid, save_png
@@ -124,10 +126,8 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
     ckpt_path = ckpt_dir / "latest.pt"
     ckpt = load_checkpoint(ckpt_path) if ckpt_path.exists() else None
     if ckpt is not None:
-        diffs = config_differences(ckpt["config"], to_dict(cfg))
-        if diffs:
-            old, new = _flat(ckpt["config"]), _flat(to_dict(cfg))
-            shown = "; ".join(f"{k}: {old.get(k)!r} -> {new.get(k)!r}" for k in diffs[:8])
+        shown = _config_changes(ckpt["config"], to_dict(cfg))
+        if shown:
             raise UserError(f"checkpoint {ckpt_path} is from another config ({shown}); "
                             f"use another --out or delete {out} to start over")
     out.mkdir(parents=True, exist_ok=True)
@@ -218,9 +218,7 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
                  "obs_hook": obs_hook.state_dict() if hasattr(obs_hook, "state_dict") else None,
                  "log_offsets": log.offsets()}
         state["counters"]["wall"] = c.wall + time.time() - start_time
-        tmp = ckpt_path.with_name(".latest.pt.tmp")
-        torch.save(state, tmp)
-        tmp.replace(ckpt_path)
+        atomic_write(ckpt_path, lambda f: torch.save(state, f))
 
     need_reset, obs, agent_state, first, agent_first = True, None, None, True, True
     reward = 0.0
@@ -280,11 +278,8 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
 
 
 def _finish(cfg: RunConfig, out: Path, agent: Agent, log: RunLog, c: Counters, start_time) -> dict:
-    ckpt_dir = out / "ckpt"
-    ckpt_dir.mkdir(parents=True, exist_ok=True)
-    tmp = ckpt_dir / ".final.pt.tmp"
-    torch.save({"version": CKPT_VERSION, "config": to_dict(cfg), "modules": agent.state_dict()}, tmp)
-    tmp.replace(ckpt_dir / "final.pt")
+    final = {"version": CKPT_VERSION, "config": to_dict(cfg), "modules": agent.state_dict()}
+    atomic_write(out / "ckpt" / "final.pt", lambda f: torch.save(final, f))
     log.export_csv()
     evals = [json.loads(line) for line in (out / "eval.jsonl").read_text().splitlines() if line]
     summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed, "steps": c.step,
@@ -294,8 +289,8 @@ def _finish(cfg: RunConfig, out: Path, agent: Agent, log: RunLog, c: Counters, s
     atomic_write_text(out / "done", json.dumps(summary, indent=1))
     # The replay and the resume checkpoint are only needed to resume; the replay is the bulk
     # of the folder (~12 KB a step). final.pt keeps the trained models.
-    shutil.rmtree(ckpt_dir / "replay", ignore_errors=True)
-    (ckpt_dir / "latest.pt").unlink(missing_ok=True)
+    shutil.rmtree(out / "ckpt" / "replay", ignore_errors=True)
+    (out / "ckpt" / "latest.pt").unlink(missing_ok=True)
     return summary
 
 
@@ -314,20 +309,19 @@ def _check_finished_run(out: Path, cfg: RunConfig) -> None:
     """A finished run is reused only by the config that made it: asking a folder that holds
     a finished 3,000-step run for 24,000 steps (or another size, method, ...) is an error,
     never a silent reuse of the old numbers."""
-    from sd.agent.config import RESUMABLE_CHANGES, config_differences
     try:
         old = yaml.safe_load((out / "config.yaml").read_text())
     except (OSError, yaml.YAMLError):
         return                                   # an older layout: nothing to compare
     old = {k: v for k, v in old.items() if k not in ("method_spec", "env", "derived")}
-    diffs = config_differences(old, to_dict(cfg), ignore=RESUMABLE_CHANGES - {"steps"})
-    if diffs:
-        a, b = _flat(old), _flat(to_dict(cfg))
-        shown = "; ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in diffs[:8])
+    shown = _config_changes(old, to_dict(cfg), ignore=RESUMABLE_CHANGES - {"steps"})
+    if shown:
         raise UserError(f"{out} holds a finished run of another config ({shown}); "
                         f"use another --out or delete {out} to run it again")
 
 
-def _flat(d):
-    from sd.agent.config import flatten
-    return flatten(d)
+def _config_changes(old: dict, new: dict, ignore=RESUMABLE_CHANGES) -> str:
+    """'key: old -> new; ...' for the (first 8) differing keys; '' when none differ."""
+    diffs = config_differences(old, new, ignore=ignore)
+    a, b = flatten(old), flatten(new)
+    return "; ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in diffs[:8])

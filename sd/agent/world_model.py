@@ -98,7 +98,3 @@ class WorldModel(nn.Module):
             stats["wm/reward_pred_mag"] = TwoHot(reward_logits, self.bins).mean().abs().max()
         stats.update(metrics)
         return total, ctx, stats
-
-    def heads_requires_grad_(self, flag: bool) -> None:
-        for p in self.parameters():
-            p.requires_grad_(flag)

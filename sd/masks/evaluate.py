@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from sd.masks.base import MaskModel, atomic_write_bytes
+from sd.method import binary_stats, frame_iou
 
 TEST_SEED_OFFSET = 10_000_000   # test episodes' reset seeds start here (examples use seed*1000+i)
 STRIDE = 5                      # agent steps between test frames (consecutive frames are near-copies)
@@ -60,16 +61,10 @@ def collect_test_frames(task: str, frames: int, seed: int = 0, *, videos=None, i
 def mask_stats(pred: np.ndarray, truth: np.ndarray) -> dict:
     """Pooled IoU/precision/recall over all pixels of (F,H,W) bool arrays, plus per-frame IoU
     summaries. Empty denominators count as perfect (nothing to find / nothing claimed)."""
-    tp = np.count_nonzero(pred & truth)
-    fp = np.count_nonzero(pred & ~truth)
-    fn = np.count_nonzero(~pred & truth)
-    ratio = lambda a, b: a / b if b else 1.0
-    inter = (pred & truth).sum((1, 2))
-    union = (pred | truth).sum((1, 2))
-    frame_iou = np.where(union > 0, inter / np.maximum(union, 1), 1.0)
-    return {"iou": ratio(tp, tp + fp + fn), "precision": ratio(tp, tp + fp),
-            "recall": ratio(tp, tp + fn), "frame_iou_mean": float(frame_iou.mean()),
-            "frame_iou_p10": float(np.percentile(frame_iou, 10)),
+    per_frame = frame_iou(pred, truth)
+    return {**binary_stats(torch.from_numpy(pred), torch.from_numpy(truth)),
+            "frame_iou_mean": float(per_frame.mean()),
+            "frame_iou_p10": float(np.percentile(per_frame, 10)),
             "empty_pred_frac": float((pred.sum((1, 2)) == 0).mean())}
 
 

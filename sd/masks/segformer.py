@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from sd.errors import UserError
 from sd.masks.augment import AugmentSettings, CopyPasteAugmenter, distraction_frames
 from sd.masks.base import MaskModel, read_model_json, write_model_json
+from sd.method import binary_stats
 
 WEIGHTS_SUBDIR = "segformer"
 OFFLINE_LABEL = "offline, no pretraining"
@@ -158,9 +159,9 @@ class SegformerMaskModel(MaskModel):
         with torch.inference_mode():
             examples_x = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255
             pred = self._logits(examples_x, size).argmax(1).numpy().astype(bool)
-        inter, union = (pred & masks).sum(), (pred | masks).sum()
         self.info = {"fit_seconds": fit_seconds, "loss_history": history,
-                     "train_iou_on_examples": float(inter / union) if union else 1.0,
+                     "train_iou_on_examples": binary_stats(torch.from_numpy(pred),
+                                                           torch.from_numpy(masks))["iou"],
                      "backgrounds": background_source, "n_backgrounds": int(len(backgrounds)),
                      "torch_threads": torch.get_num_threads()}
         return self.info
