@@ -127,8 +127,14 @@ def test_agent_update_and_act():
     state = agent.initial_state()
     action, state = agent.act(obs, state, True)
     assert action.shape == (A,) and action.dtype == np.float32 and np.abs(action).max() <= 1
-    a2, _ = agent.act(obs, state, False, mode="mode")
-    assert a2.shape == (A,)
+    # mode: the policy's mode at the new latent state (latents are still sampled, as in v1);
+    # a sample from the same latent state differs from it
+    a2, (h, z, _) = agent.act(obs, state, False, mode="mode", generator=torch.Generator().manual_seed(5))
+    a3, (h3, z3, _) = agent.act(obs, state, False, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        expected = agent.ac.policy(torch.cat([h, z], -1)).mode().clamp(-1, 1)[0].numpy()
+    assert a2.shape == (A,) and np.allclose(a2, expected)
+    assert torch.equal(h, h3) and torch.equal(z, z3) and not np.allclose(a2, a3)
 
 
 def test_update_is_deterministic_given_seed():

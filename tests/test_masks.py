@@ -8,6 +8,7 @@ from sd.errors import UserError
 from sd.masks import load_mask_source, make_obs_hook, mask_model_label, parse_spec
 from sd.masks.augment import AugmentSettings, CopyPasteAugmenter
 from sd.masks.corrupted import CorruptedGT
+from sd.method import binary_stats
 
 
 def synthetic(n, seed=0, size=64):
@@ -145,6 +146,9 @@ def test_segformer_fit_lowers_loss_and_predicts_masks(tmp_path):
     test_images, test_masks, _ = synthetic(4, seed=5)
     pred = model.predict(test_images, gt_masks=np.zeros_like(test_masks))
     assert pred.shape == (4, 64, 64) and pred.dtype == bool
+    # it has learned the objects (measured: train IoU 0.78, test IoU 0.77 at these settings)
+    assert info["train_iou_on_examples"] > 0.5
+    assert binary_stats(torch.from_numpy(pred), torch.from_numpy(test_masks))["iou"] > 0.5
     model.save(tmp_path / "m", extra={"task": "synthetic"})
     loaded = load_mask_source("segformer-2", model_dir=tmp_path / "m")
     assert (loaded.predict(test_images) == pred).all()

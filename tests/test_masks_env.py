@@ -54,8 +54,10 @@ def test_random_agent_examples_are_deterministic_and_replay_to_the_gt(tmp_path):
 def test_eval_of_corrupted_gt_measures_what_it_should(tmp_path):
     ident = eval_model(TASK, tmp_path / "ident.csv", spec="corrupt-flicker0", frames=6, log=lambda s: None)
     assert ident["iou"] == 1.0 and ident["recall"] == 1.0 and ident["frames"] == 6
+    assert ident["frame_iou_mean"] == ident["frame_iou_p10"] == 1.0 and ident["empty_pred_frac"] == 0.0
     gone = eval_model(TASK, tmp_path / "gone.csv", spec="corrupt-flicker1", frames=6, log=lambda s: None)
     assert gone["recall"] == 0.0 and gone["iou"] == 0.0
+    assert gone["frame_iou_mean"] == 0.0 and gone["empty_pred_frac"] == 1.0
     eroded = eval_model(TASK, tmp_path / "erode.csv", spec="corrupt-erode1", frames=6, log=lambda s: None)
     assert eroded["precision"] == 1.0 and eroded["recall"] < 1.0
     rows = list(csv.DictReader(open(tmp_path / "erode.csv")))

@@ -90,26 +90,24 @@ class Agent(nn.Module):
         start_z = ctx["z"].detach().reshape(-1, cfg.stoch * cfg.classes).float()
         start_term = batch["is_terminal"].reshape(-1)
         amp = autocast(cfg, self.device)
-        self.wm.requires_grad_(False)          # gradients flow through, not into, these
-        self.ac.critic.requires_grad_(False)
+        actor_params, critic_params = list(self.ac.actor.parameters()), list(self.ac.critic.parameters())
+        self.wm.requires_grad_(False)          # gradients flow through, not into, the world model
         try:
-            actor_loss, traj, ac_metrics = self.ac.actor_loss(self.wm, start_h, start_z, start_term, g, amp)
+            actor_loss, critic_loss, ac_metrics = self.ac.losses(self.wm, start_h, start_z, start_term, g, amp)
             self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
+            self.critic_opt.zero_grad(set_to_none=True)
+            # each loss into its own parameters only (see ActorCritic.losses); the graph is
+            # kept for the critic loss, which shares the critic's forward pass
+            actor_loss.backward(inputs=actor_params, retain_graph=True)
+            critic_loss.backward(inputs=critic_params)
         finally:
             self.wm.requires_grad_(True)
-            self.ac.critic.requires_grad_(True)
-        metrics["grad/actor"] = nn.utils.clip_grad_norm_(self.ac.actor.parameters(), cfg.actor_clip)
+        metrics["grad/actor"] = nn.utils.clip_grad_norm_(actor_params, cfg.actor_clip)
+        metrics["grad/critic"] = nn.utils.clip_grad_norm_(critic_params, cfg.critic_clip)
         self.actor_opt.step()
-        metrics.update(ac_metrics)
-
-        critic_loss, critic_metrics = self.ac.critic_loss(traj, autocast(cfg, self.device))
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        metrics["grad/critic"] = nn.utils.clip_grad_norm_(self.ac.critic.parameters(), cfg.critic_clip)
         self.critic_opt.step()
         self.ac.update_slow_critic()
-        metrics.update(critic_metrics)
+        metrics.update(ac_metrics)
         tick("actor_critic")
         return metrics
 
@@ -124,7 +122,8 @@ class Agent(nn.Module):
     def act(self, obs: dict, state, is_first: bool, mode: str = "sample", generator=None):
         """obs: one observation (numpy, unbatched). Returns (action (A,) float32 in [-1, 1],
         new state). The state resets itself when is_first."""
-        self.eval()
+        if self.training:
+            self.eval()
         h, z, prev_action = state
         x = {k: torch.as_tensor(np.asarray(v))[None, None].to(self.device) for k, v in obs.items()
              if k in ("image", "mask", "mask_fm")}

@@ -9,8 +9,9 @@ regulariser towards its slow EMA copy. Loss weights = cumulative discounted cont
 
 Speed: world-model parameters are frozen (requires_grad False) while imagining, so the
 backward pass computes no weight gradients for them; the actor's distribution from the
-rollout is reused for the entropy term and the returns are reused as critic targets
-(both are exactly what v1 recomputes).
+rollout is reused for the entropy term, the returns are reused as critic targets and the
+critic's forward pass on the rollout serves both losses (all three are exactly what v1
+recomputes).
 """
 from __future__ import annotations
 
@@ -55,43 +56,44 @@ class ActorCritic(nn.Module):
             ents.append(dist.entropy())
         return torch.stack(feats), torch.stack(actions), torch.stack(ents)
 
-    def actor_loss(self, wm, start_h, start_z, start_terminal, generator=None, amp=None):
+    def losses(self, wm, start_h, start_z, start_terminal, generator=None, amp=None):
+        """Actor and critic losses from one imagined rollout.
+
+        The critic runs once on the rollout: its values bootstrap the returns and enter the
+        actor's advantage (gradient to the features, through the frozen dynamics), and the
+        same logits, sliced to the first H steps, are regressed on the returns. The caller
+        backpropagates each loss into its own parameters only (`backward(inputs=...)`), so
+        the critic's weights get no gradient from the actor loss and the actor none from the
+        critic loss -- what v1 gets from a second critic pass on stop-gradient features."""
         cfg = self.cfg
         with amp:
-            feats, actions, ent = self.imagine(wm, start_h, start_z, generator)
+            feats, actions, ent = self.imagine(wm, start_h, start_z, generator)  # (H+1, N, F)
             reward = TwoHot(wm.reward_head(feats[1:]), self.bins).mean()       # (H, N)
-            value = TwoHot(self.critic(feats), self.bins).mean()             # (H+1, N)
+            critic_logits = self.critic(feats)                                 # (H+1, N, bins)
             with torch.no_grad():
                 cont = (wm.cont_head(feats[1:]).squeeze(-1) > 0).float()      # mode
+                slow = TwoHot(self.slow_critic(feats[:-1]), self.bins).mean()   # (H, N)
+        value = TwoHot(critic_logits, self.bins).mean()                        # (H+1, N)
         cont = torch.cat([(1.0 - start_terminal.float())[None], cont], 0)    # (H+1, N)
         weight = (torch.cumprod(cfg.discount * cont, 0) / cfg.discount).detach()
         ret = lambda_returns(reward, value, cfg.discount * cont[1:], cfg.return_lambda)
         self.retnorm.update(ret)
         scale = self.retnorm.scale()
         adv = (ret - value[:-1]) / scale                                      # (H, N)
-        loss = (-adv - cfg.actor_entropy * ent) * weight[:-1]
-        loss = cfg.actor_scale * loss.mean()
+        actor_loss = (-adv - cfg.actor_entropy * ent) * weight[:-1]
+        actor_loss = cfg.actor_scale * actor_loss.mean()
+
+        dist = TwoHot(critic_logits[:-1], self.bins)                           # (H, N)
+        critic_loss = -dist.log_prob(ret.detach()) - cfg.slowreg * dist.log_prob(slow)
+        critic_loss = cfg.critic_scale * (critic_loss * weight[:-1]).mean()
         metrics = {
             "actor/entropy": ent.mean().detach(), "actor/adv": adv.mean().detach(),
             "actor/ret": ret.mean().detach(), "actor/ret_scale": scale.detach(),
             "actor/imag_reward": reward.mean().detach(), "actor/action_mag": actions.abs().mean().detach(),
-            "loss/actor": loss.detach(),
+            "loss/actor": actor_loss.detach(),
+            "loss/critic": critic_loss.detach(), "critic/value": value[:-1].mean().detach(),
         }
-        traj = dict(feats=feats.detach(), ret=ret.detach(), weight=weight)
-        return loss, traj, metrics
-
-    def critic_loss(self, traj, amp=None):
-        cfg = self.cfg
-        feats = traj["feats"][:-1]                                           # (H, N, F)
-        with amp:
-            logits = self.critic(feats)
-            with torch.no_grad():
-                slow = TwoHot(self.slow_critic(feats), self.bins).mean()
-        dist = TwoHot(logits, self.bins)
-        loss = -dist.log_prob(traj["ret"]) - cfg.slowreg * dist.log_prob(slow)
-        loss = cfg.critic_scale * (loss * traj["weight"][:-1]).mean()
-        metrics = {"loss/critic": loss.detach(), "critic/value": dist.mean().mean().detach()}
-        return loss, metrics
+        return actor_loss, critic_loss, metrics
 
     @torch.no_grad()
     def update_slow_critic(self) -> None:

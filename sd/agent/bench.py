@@ -4,6 +4,12 @@ matmuls and convolutions, forward + backward), the fraction of the machine's pea
 peak RSS; optionally the collection speed (env steps/s with the policy acting).
 
 Each (size, precision) runs in its own subprocess so peak memory is its own.
+
+`--kernel-floor` also replays every matmul and convolution of one update (same shapes,
+strides and dtypes, random data) in isolation and sums their times: how fast the update
+could be if nothing but those kernels ran, each at the speed MKL/oneDNN reach on it alone.
+The rest of the measured time is elementwise work, normalisation, the optimisers and
+framework overhead.
 """
 from __future__ import annotations
 
@@ -52,6 +58,80 @@ def _flop_count_mode():
     return FlopCount
 
 
+# matmul / convolution ops the kernel floor replays (forward and backward)
+_KERNEL_OPS = ("mm", "addmm", "bmm", "baddbmm", "convolution", "convolution_backward")
+
+
+def _kernel_recorder():
+    """A dispatch mode that counts the matmul/conv calls of a region by signature
+    (op, tensor shapes/strides/dtypes, other arguments), keeping no tensors alive."""
+    import torch
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    def describe(x):
+        if isinstance(x, torch.Tensor):
+            return ("T", tuple(x.shape), tuple(x.stride()), str(x.dtype).split(".")[-1])
+        if isinstance(x, (list, tuple)):
+            return (type(x).__name__, tuple(describe(v) for v in x))
+        return ("V", x)
+
+    class KernelRecorder(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.calls: dict = {}
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            kwargs = kwargs or {}
+            if func._overloadpacket.__name__ in _KERNEL_OPS:
+                key = (func, describe(tuple(args)), describe(tuple(sorted(kwargs.items()))))
+                self.calls[key] = self.calls.get(key, 0) + 1
+            return func(*args, **kwargs)
+
+    return KernelRecorder
+
+
+def _materialise(desc, device):
+    import torch
+    kind = desc[0]
+    if kind == "T":
+        _, shape, stride, dtype = desc
+        # fill the storage, then view it: strides may be 0 (expanded tensors)
+        size = 1 + sum((n - 1) * st for n, st in zip(shape, stride)) if all(shape) else 0
+        base = torch.empty(size, dtype=getattr(torch, dtype), device=device)
+        # positive values: log/sqrt of negatives take slow NaN paths that real data never hits
+        base = base.uniform_(0.01, 1.0) if base.is_floating_point() else base.zero_()
+        return base.as_strided(shape, stride)
+    if kind in ("list", "tuple"):
+        items = [_materialise(d, device) for d in desc[1]]
+        return items if kind == "list" else tuple(items)
+    return desc[1]
+
+
+def kernel_floor(calls: dict, device: str, reps: int = 3) -> dict:
+    """Time each recorded (op, signature) alone: best of `reps` after a warm-up, times its
+    count in the update. Returns seconds in total and per op name."""
+    import torch
+    per_op: dict = {}
+    for (func, args_desc, kwargs_desc), count in calls.items():
+        args = _materialise(args_desc, device)
+        kwargs = dict(_materialise(kwargs_desc, device))
+        func(*args, **kwargs)
+        best = float("inf")
+        for _ in range(reps):
+            if device == "cuda":
+                torch.cuda.synchronize()
+            start = time.perf_counter()
+            func(*args, **kwargs)
+            if device == "cuda":
+                torch.cuda.synchronize()
+            best = min(best, time.perf_counter() - start)
+        name = func._overloadpacket.__name__
+        per_op[name] = per_op.get(name, 0.0) + best * count
+        del args, kwargs
+    return {"kernel_floor_s": sum(per_op.values()), "kernel_floor_by_op": per_op,
+            "kernel_signatures": len(calls)}
+
+
 def run_bench(args) -> list[dict]:
     sizes = [s.strip() for s in args.sizes.split(",") if s.strip()]
     precisions = ["fp32", "bf16"] if args.precision == "both" else [args.precision]
@@ -71,13 +151,17 @@ def run_bench(args) -> list[dict]:
             cmd = [sys.executable, "-m", "sd.agent.bench", json.dumps({
                 "size": size, "precision": precision, "batch": args.batch, "updates": args.updates,
                 "warmup": args.warmup, "threads": args.threads, "device": args.device,
-                "sets": args.sets})]
+                "sets": args.sets, "kernel_floor": args.kernel_floor})]
             proc = subprocess.run(cmd, capture_output=True, text=True)
             if proc.returncode != 0:
                 print(proc.stderr[-3000:], file=sys.stderr)
                 raise SystemExit(f"bench of size {size} ({precision}) failed")
             r = json.loads(proc.stdout.strip().splitlines()[-1])
             results.append(r)
+            if "kernel_floor_s" in r:
+                ops = ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["kernel_floor_by_op"].items(), key=lambda kv: -kv[1]))
+                print(f"#   kernel floor {r['kernel_floor_s']:.2f} s ({r['kernel_signatures']} matmul/conv "
+                      f"signatures alone: {ops}); rest {r['s_per_update'] - r['kernel_floor_s']:.2f} s", flush=True)
             pct = f"{100 * r['peak_fraction']:.0f}" if r["peak_fraction"] is not None else "-"
             print(f"{size:>5} {precision:>5} {r['s_per_update']:9.3f} {r['median']:8.3f} {r['cpu_s_per_update']:7.2f} "
                   f"{r['world_model_s']:7.3f} {r['actor_critic_s']:7.3f} {1 / r['s_per_update']:7.3f} "
@@ -121,6 +205,11 @@ def _one(spec: dict) -> dict:
     with FlopCount() as counter:
         agent.update(batch)
     flops = counter.flops
+    floor = {}
+    if spec.get("kernel_floor"):
+        with _kernel_recorder()() as recorder:
+            agent.update(batch)
+        floor = kernel_floor(recorder.calls, spec["device"])
     times, cpu, phases = [], [], {}
     for _ in range(spec["updates"]):
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -139,7 +228,7 @@ def _one(spec: dict) -> dict:
             "tflop_per_update": flops / 1e12, "achieved_tflops": flops / mean / 1e12,
             "peak_fraction": flops / mean / peak if peak else None,
             "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
-            "load_before": os.getloadavg()[0]}
+            "load_before": os.getloadavg()[0], **floor}
 
 
 def collection_speed(task: str, steps: int, threads: int) -> dict:

@@ -38,6 +38,8 @@ def register(sub, bench) -> None:
     b.add_argument("--threads", type=int, default=0)
     b.add_argument("--device", default="cpu")
     b.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    b.add_argument("--kernel-floor", action="store_true",
+                   help="also time every matmul/conv of one update alone and sum them")
     b.add_argument("--env-steps", type=int, default=0,
                    help="also time N env steps of the training loop (tiny model) on --task")
     b.add_argument("--task", default="dmc/cartpole-swingup")

@@ -166,10 +166,11 @@ class ReturnNorm(torch.nn.Module):
         self.decay, self.max, self.q = decay, max_, (low / 100.0, high / 100.0)
         self.register_buffer("low", torch.zeros(()))
         self.register_buffer("high", torch.zeros(()))
+        self.register_buffer("quantiles", torch.tensor(self.q), persistent=False)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        q = torch.quantile(x.detach().float().flatten(), torch.tensor(self.q, device=x.device))
+        q = torch.quantile(x.detach().float().flatten(), self.quantiles)
         self.low.mul_(self.decay).add_((1 - self.decay) * q[0])
         self.high.mul_(self.decay).add_((1 - self.decay) * q[1])
 

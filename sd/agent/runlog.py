@@ -84,7 +84,13 @@ class Averager:
         self.counts: dict[str, int] = {}
 
     def add(self, metrics: dict) -> None:
-        for key, value in metrics.items():
+        values = dict(metrics)
+        tensors = [k for k, v in values.items() if hasattr(v, "detach")]
+        if tensors:   # one device->host copy for all tensor metrics, not one per metric
+            import torch
+            flat = torch.stack([values[k].detach().float().reshape(()) for k in tensors]).tolist()
+            values.update(zip(tensors, flat))
+        for key, value in values.items():
             value = float(value)
             if math.isfinite(value):
                 self.sums[key] = self.sums.get(key, 0.0) + value

@@ -44,6 +44,17 @@ class AugmentSettings:
         return d
 
 
+# ImageNet statistics, as SegformerImageProcessor and SamProcessor normalise (what
+# pretrained weights expect).
+IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+
+
+def imagenet_normalise(x: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) in [0, 1] -> ImageNet-normalised."""
+    return (x - IMAGENET_MEAN) / IMAGENET_STD
+
+
 def to_float_images(images: np.ndarray) -> torch.Tensor:
     """(N, H, W, 3) uint8 -> (N, 3, H, W) float32 in [0, 1]."""
     return torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float().div_(255.0)

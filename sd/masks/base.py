@@ -77,7 +77,6 @@ class MaskModel:
     """
     spec: str = ""        # spec string, e.g. "segformer-5"
     name: str = ""        # spec plus what it really is, e.g. "segformer-5 (offline, no pretraining)"
-    needs_fit: bool = False
 
     def fit(self, images: np.ndarray, masks: np.ndarray) -> dict:
         """Adapt to examples; returns a summary (losses, wall time). No-op for corrupt-*."""

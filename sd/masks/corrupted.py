@@ -59,7 +59,6 @@ def _disk(radius: int) -> np.ndarray:
 
 
 class CorruptedGT(MaskModel):
-    needs_fit = False
 
     def __init__(self, spec: str, *, seed: int = 0):
         from sd.masks.base import parse_spec

@@ -31,14 +31,13 @@ import torch
 import torch.nn.functional as F
 
 from sd.errors import UserError
+from sd.masks.augment import imagenet_normalise, to_float_images
 from sd.masks.base import MaskModel, atomic_write_bytes, read_model_json, write_model_json
 
 SAM_WEIGHTS_ENV = "SD_SAM_WEIGHTS"
 # hub ids looked up in the local Hugging Face cache only (never downloaded implicitly)
 CACHED_HUB_IDS = ("facebook/sam-vit-base", "nielsr/slimsam-77-uniform")
 REFERENCE_FILE = "reference.npz"
-IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
-IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
 NO_WEIGHTS = ("PerSAM needs SAM weights: pass --weights DIR (a transformers SAM checkpoint, e.g. "
               "facebook/sam-vit-base or a MobileSAM conversion; SamModel itself loads ViT SAMs such "
               "as facebook/sam-vit-base or nielsr/slimsam-77-uniform) or set SD_SAM_WEIGHTS=DIR. "
@@ -95,9 +94,8 @@ class PerSam:
     # --- features ----------------------------------------------------------------------------
     def preprocess(self, images: np.ndarray) -> torch.Tensor:
         """(B, H, W, 3) uint8 -> (B, 3, S, S) normalised SAM input."""
-        x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float().div_(255)
-        x = _resize(x, (self.input_size, self.input_size))
-        return (x - IMAGENET_MEAN) / IMAGENET_STD
+        x = _resize(to_float_images(images), (self.input_size, self.input_size))
+        return imagenet_normalise(x)
 
     def embed(self, images: np.ndarray) -> torch.Tensor:
         """(B, H, W, 3) uint8 -> (B, C, h, w) SAM image embeddings."""
@@ -106,7 +104,7 @@ class PerSam:
     @staticmethod
     def target_from_reference(feat: torch.Tensor, mask: np.ndarray):
         """feat (C, h, w), mask (H, W) bool -> target_feat (C,) unit-norm, target_embedding
-        (1, 1, C), local_feats (K, C): the features of the K embedding cells under the mask."""
+        (1, 1, C), cells K: how many embedding cells lie under the mask."""
         m = torch.from_numpy(np.asarray(mask, np.float32))[None, None]
         m = F.interpolate(m, size=feat.shape[-2:], mode="bilinear", align_corners=False)[0, 0]
         inside = m > 0
@@ -114,7 +112,7 @@ class PerSam:
             inside = m == m.max()
         local = feat.permute(1, 2, 0)[inside]                                 # (K, C)
         mean = local.mean(0)
-        return mean / mean.norm(), mean.view(1, 1, -1), local
+        return mean / mean.norm(), mean.view(1, 1, -1), int(local.shape[0])
 
     @staticmethod
     def similarity(target_feat: torch.Tensor, feat: torch.Tensor) -> torch.Tensor:
@@ -124,8 +122,7 @@ class PerSam:
 
     def location_prior(self, sim_frame: torch.Tensor):
         """sim_frame (H, W) similarity at frame resolution -> points (2, 2) as (x, y) in SAM
-        input pixels, labels (2,) = [1 (max: target), 0 (min: background)], and the frame
-        pixels (2, 2) as (row, col)."""
+        input pixels and labels (2,) = [1 (max: target), 0 (min: background)]."""
         h, w = sim_frame.shape
         flat = sim_frame.flatten()
         pix = torch.stack([flat.argmax(), flat.argmin()])
@@ -133,7 +130,7 @@ class PerSam:
         # SAM's prompt encoder adds 0.5 (pixel centre): land on the frame pixel's centre
         scale = self.input_size / w
         xy = torch.stack([(cols + 0.5) * scale - 0.5, (rows + 0.5) * (self.input_size / h) - 0.5], 1)
-        return xy.float(), torch.tensor([1, 0]), torch.stack([rows, cols], 1)
+        return xy.float(), torch.tensor([1, 0])
 
     def attention_guidance(self, sim: torch.Tensor) -> torch.Tensor:
         """(h, w) similarity -> (1, 1, 1, h*w) target-guided attention term."""
@@ -165,7 +162,7 @@ class PerSam:
         """feat (C, h, w) of one frame -> (H, W) bool mask."""
         sim = self.similarity(target_feat, feat)                               # (h, w)
         sim_frame = _resize(sim[None, None], frame_size)[0, 0]                 # (H, W)
-        points, labels, _ = self.location_prior(sim_frame)
+        points, labels = self.location_prior(sim_frame)
         guidance = self.attention_guidance(sim)
         to_frame = lambda logits: _resize(logits[None, None], frame_size)[0, 0]
         # pass 1: point prompts + target-guided attention + target-semantic prompting
@@ -185,7 +182,6 @@ class PerSam:
 
 class PerSamMaskModel(MaskModel):
     """persam-1. `sam` may be given directly (tests use a tiny random SamConfig)."""
-    needs_fit = True
 
     def __init__(self, *, weights: str | None = None, sam=None):
         self.spec = "persam-1"
@@ -210,14 +206,13 @@ class PerSamMaskModel(MaskModel):
         start = time.perf_counter()
         with torch.inference_mode():
             feat = self.pipeline.embed(images)[0]                               # (C, h, w)
-            target_feat, target_embedding, local = self.pipeline.target_from_reference(feat, masks[0])
+            target_feat, target_embedding, cells = self.pipeline.target_from_reference(feat, masks[0])
         self.reference = {"image": np.asarray(images[0]), "mask": np.asarray(masks[0], bool),
                           "target_feat": target_feat.numpy(),
-                          "target_embedding": target_embedding.numpy(),
-                          "local_feats": local.numpy()}
+                          "target_embedding": target_embedding.numpy()}
         self.info = {"fit_seconds": time.perf_counter() - start,
                      "sam_input_size": self.pipeline.input_size,
-                     "n_reference_cells": int(local.shape[0])}
+                     "n_reference_cells": cells}
         return self.info
 
     def predict(self, images, *, gt_masks=None, parts=None):

@@ -22,15 +22,13 @@ import torch
 import torch.nn.functional as F
 
 from sd.errors import UserError
-from sd.masks.augment import AugmentSettings, CopyPasteAugmenter, distraction_frames
+from sd.masks.augment import (AugmentSettings, CopyPasteAugmenter, distraction_frames,
+                              imagenet_normalise, to_float_images)
 from sd.masks.base import MaskModel, read_model_json, write_model_json
 from sd.method import binary_stats
 
 WEIGHTS_SUBDIR = "segformer"
 OFFLINE_LABEL = "offline, no pretraining"
-# ImageNet statistics, as SegformerImageProcessor normalises (what pretrained weights expect).
-IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
-IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
 
 
 @dataclass
@@ -79,7 +77,6 @@ def load_pretrained(weights: str):
 
 
 class SegformerMaskModel(MaskModel):
-    needs_fit = True
 
     def __init__(self, n_examples: int, *, weights: str | None = None,
                  settings: SegformerSettings | None = None, backgrounds: np.ndarray | None = None):
@@ -104,7 +101,7 @@ class SegformerMaskModel(MaskModel):
         """x (B, 3, H, W) in [0, 1] -> (B, 2, *size) logits."""
         if x.shape[-1] != self.settings.input_size or x.shape[-2] != self.settings.input_size:
             x = F.interpolate(x, size=(self.settings.input_size,) * 2, mode="bilinear", align_corners=False)
-        x = (x - IMAGENET_MEAN) / IMAGENET_STD
+        x = imagenet_normalise(x)
         logits = self.model(pixel_values=x).logits                          # (B, 2, S/4, S/4)
         return F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
 
@@ -157,7 +154,7 @@ class SegformerMaskModel(MaskModel):
         self.model.eval()
         fit_seconds = time.perf_counter() - start
         with torch.inference_mode():
-            examples_x = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255
+            examples_x = to_float_images(images)
             pred = self._logits(examples_x, size).argmax(1).numpy().astype(bool)
         self.info = {"fit_seconds": fit_seconds, "loss_history": history,
                      "train_iou_on_examples": binary_stats(torch.from_numpy(pred),
