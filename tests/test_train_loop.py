@@ -140,8 +140,13 @@ def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys):
 def test_bench_agent_smoke(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "agent", "--sizes", "tiny", "--batch", "2x8", "--updates", "1",
-                 "--warmup", "0", "--threads", "1", "--json", str(out)]) == 0
+                 "--warmup", "0", "--threads", "1", "--kernel-floor", "--json", str(out)]) == 0
     (result,) = json.loads(out.read_text())
     assert result["size"] == "tiny" and result["s_per_update"] > 0
     assert result["tflop_per_update"] > 0 and 0 < result["peak_fraction"] < 1
-    assert "s/update" in capsys.readouterr().out
+    # the replayed kernels: encoder/decoder convolutions forward and backward, and matmuls
+    ops = result["kernel_floor_by_op"]
+    assert {"convolution", "convolution_backward", "mm"} <= set(ops) and all(v > 0 for v in ops.values())
+    assert result["kernel_floor_s"] == pytest.approx(sum(ops.values()))
+    printed = capsys.readouterr().out
+    assert "s/update" in printed and "kernel floor" in printed

@@ -66,12 +66,17 @@ class RunLog:
             f.close()
         self.tb.close()
 
+    def rows(self, name: str) -> list[dict]:
+        """The rows of one JSONL log (metrics.jsonl or eval.jsonl)."""
+        path = self.out / name
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
     def export_csv(self) -> None:
         import pandas as pd
 
         for name in LOG_FILES:
             path = self.out / name
-            rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+            rows = self.rows(name)
             if rows:
                 atomic_write_text(path.with_suffix(".csv"), pd.DataFrame(rows).to_csv(index=False))
 

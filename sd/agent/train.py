@@ -281,7 +281,7 @@ def _finish(cfg: RunConfig, out: Path, agent: Agent, log: RunLog, c: Counters, s
     final = {"version": CKPT_VERSION, "config": to_dict(cfg), "modules": agent.state_dict()}
     atomic_write(out / "ckpt" / "final.pt", lambda f: torch.save(final, f))
     log.export_csv()
-    evals = [json.loads(line) for line in (out / "eval.jsonl").read_text().splitlines() if line]
+    evals = log.rows("eval.jsonl")
     summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed, "steps": c.step,
                "updates": c.updates, "episodes": c.episodes, "evals": len(evals),
                "final_return_mean": evals[-1]["return_mean"] if evals else None,
