@@ -120,17 +120,17 @@ def main(argv=None) -> int:
     p.add_argument("--pairs", type=int, default=6, help="timed (ours, theirs) update pairs")
     p.add_argument("--warmup", type=int, default=2, help="untimed pairs first")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--precision", default="fp32", help="ours: fp32 | bf16 (theirs stays fp32)")
+    p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="ours (theirs stays fp32)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
     if not (args.repo / "dreamer.py").is_file() or not (args.repo / "configs.yaml").is_file():
         print(f"--repo {args.repo}: not a dreamerv3-torch checkout (needs dreamer.py and configs.yaml)",
               file=sys.stderr)
         return 2
+    import sd  # noqa: F401  before torch: its allocator and OpenMP settings, for both agents
     import torch
 
     warnings.filterwarnings("ignore", category=FutureWarning)   # their torch.cuda.amp calls
-    import sd  # noqa: F401  (allocator and OpenMP settings, for both agents)
     torch.set_num_threads(args.threads)
     theirs, ours = build_theirs(args.repo), build_ours(args.precision)
     for _ in range(args.warmup):

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from sd.cli import main
@@ -147,6 +148,44 @@ def test_bench_agent_smoke(tmp_path, capsys):
     # the replayed kernels: encoder/decoder convolutions forward and backward, and matmuls
     ops = result["kernel_floor_by_op"]
     assert {"convolution", "convolution_backward", "mm"} <= set(ops) and all(v > 0 for v in ops.values())
-    assert result["kernel_floor_s"] == pytest.approx(sum(ops.values()))
+    assert result["kernel_signatures"] >= 10 and result["kernel_floor_s"] < 10 * result["s_per_update"]
     printed = capsys.readouterr().out
     assert "s/update" in printed and "kernel floor" in printed
+
+
+def test_kernel_recorder_replays_shapes_strides_and_dtypes():
+    """What --kernel-floor replays has the recorded layout: transposed, expanded
+    (zero-stride) and channels_last operands, argument lists and None."""
+    from sd.agent.bench import _kernel_recorder, _materialise, kernel_floor
+    a = torch.randn(5, 3).t()                                         # (3, 5), stride (1, 3)
+    b = torch.randn(5).expand(4, 5).t()                               # (5, 4), stride (1, 0)
+    x = torch.randn(2, 4, 8, 8).contiguous(memory_format=torch.channels_last)
+    w = torch.randn(6, 4, 3, 3)
+    with _kernel_recorder()() as rec:
+        torch.mm(a, b)
+        torch.nn.functional.conv2d(x, w, None, 2, 1)
+        torch.relu(a)                                                 # not a kernel: ignored
+    names = sorted(f._overloadpacket.__name__ for f, _, _ in rec.calls)
+    assert names == ["convolution", "mm"]
+    for (func, args_desc, _), count in rec.calls.items():
+        args = _materialise(args_desc, "cpu")
+        assert count == 1
+        if func._overloadpacket.__name__ == "mm":
+            assert [(t.shape, t.stride()) for t in args] == [(a.shape, a.stride()), (b.shape, b.stride())]
+        else:
+            assert args[0].shape == x.shape and args[0].stride() == x.stride() and args[2] is None
+            assert list(args[3]) == [2, 2] and args[1].dtype == torch.float32
+    floor = kernel_floor(rec.calls, "cpu", reps=1)
+    assert set(floor["kernel_floor_by_op"]) == {"mm", "convolution"} and floor["kernel_floor_s"] > 0
+
+
+def test_averager_means_tensor_and_python_metrics_exactly():
+    from sd.agent.runlog import Averager
+    avg = Averager()
+    avg.add({"loss": torch.tensor(1.0, requires_grad=True) * 2, "big": torch.tensor(16777217),
+             "half": torch.tensor(0.5, dtype=torch.bfloat16), "py": 3, "nan": float("nan")})
+    avg.add({"loss": torch.tensor(4.0), "big": torch.tensor(16777219), "py": 5.0,
+             "nan": torch.tensor(float("inf"))})
+    got = avg.result()
+    assert got == {"big": 16777218.0, "half": 0.5, "loss": 3.0, "py": 4.0}   # non-finite dropped
+    assert avg.result() == {}

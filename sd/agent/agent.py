@@ -96,10 +96,12 @@ class Agent(nn.Module):
             actor_loss, critic_loss, ac_metrics = self.ac.losses(self.wm, start_h, start_z, start_term, g, amp)
             self.actor_opt.zero_grad(set_to_none=True)
             self.critic_opt.zero_grad(set_to_none=True)
-            # each loss into its own parameters only (see ActorCritic.losses); the graph is
-            # kept for the critic loss, which shares the critic's forward pass
-            actor_loss.backward(inputs=actor_params, retain_graph=True)
-            critic_loss.backward(inputs=critic_params)
+            # each loss into its own parameters only (see ActorCritic.losses). The critic's
+            # short backward goes first and keeps the shared graph; the actor's long one
+            # through the rollout then frees it as it goes.
+            critic_loss.backward(inputs=critic_params, retain_graph=True)
+            actor_loss.backward(inputs=actor_params)
+            del actor_loss, critic_loss
         finally:
             self.wm.requires_grad_(True)
         metrics["grad/actor"] = nn.utils.clip_grad_norm_(actor_params, cfg.actor_clip)

@@ -59,7 +59,8 @@ def _flop_count_mode():
 
 
 # matmul / convolution ops the kernel floor replays (forward and backward)
-_KERNEL_OPS = ("mm", "addmm", "bmm", "baddbmm", "convolution", "convolution_backward")
+_KERNEL_OPS = ("mm", "addmm", "bmm", "baddbmm", "addbmm", "mv", "addmv", "dot",
+               "convolution", "convolution_backward")
 
 
 def _kernel_recorder():
@@ -71,8 +72,8 @@ def _kernel_recorder():
     def describe(x):
         if isinstance(x, torch.Tensor):
             return ("T", tuple(x.shape), tuple(x.stride()), str(x.dtype).split(".")[-1])
-        if isinstance(x, (list, tuple)):
-            return (type(x).__name__, tuple(describe(v) for v in x))
+        if isinstance(x, (list, tuple)):   # torch.Size and other tuple types come back as tuples
+            return ("list" if isinstance(x, list) else "tuple", tuple(describe(v) for v in x))
         return ("V", x)
 
     class KernelRecorder(TorchDispatchMode):
@@ -111,6 +112,7 @@ def kernel_floor(calls: dict, device: str, reps: int = 3) -> dict:
     """Time each recorded (op, signature) alone: best of `reps` after a warm-up, times its
     count in the update. Returns seconds in total and per op name."""
     import torch
+    sync = torch.cuda.synchronize if torch.device(device).type == "cuda" else (lambda: None)
     per_op: dict = {}
     for (func, args_desc, kwargs_desc), count in calls.items():
         args = _materialise(args_desc, device)
@@ -118,12 +120,10 @@ def kernel_floor(calls: dict, device: str, reps: int = 3) -> dict:
         func(*args, **kwargs)
         best = float("inf")
         for _ in range(reps):
-            if device == "cuda":
-                torch.cuda.synchronize()
+            sync()
             start = time.perf_counter()
             func(*args, **kwargs)
-            if device == "cuda":
-                torch.cuda.synchronize()
+            sync()
             best = min(best, time.perf_counter() - start)
         name = func._overloadpacket.__name__
         per_op[name] = per_op.get(name, 0.0) + best * count
@@ -205,11 +205,10 @@ def _one(spec: dict) -> dict:
     with FlopCount() as counter:
         agent.update(batch)
     flops = counter.flops
-    floor = {}
+    recorder = None
     if spec.get("kernel_floor"):
         with _kernel_recorder()() as recorder:
             agent.update(batch)
-        floor = kernel_floor(recorder.calls, spec["device"])
     times, cpu, phases = [], [], {}
     for _ in range(spec["updates"]):
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -218,6 +217,9 @@ def _one(spec: dict) -> dict:
         cpu.append(time.process_time() - start_cpu)
     mean = statistics.mean(times)
     peak = peak_flops(spec["device"], spec["precision"], threads)
+    peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
+    # replayed after the timing and the RSS reading: its tensors are not the update's
+    floor = kernel_floor(recorder.calls, spec["device"]) if recorder is not None else {}
     return {"size": spec["size"], "precision": spec["precision"], "batch": spec["batch"],
             "threads": threads, "s_per_update": mean, "median": statistics.median(times),
             "min": min(times), "times": times,
@@ -227,7 +229,7 @@ def _one(spec: dict) -> dict:
             "actor_critic_s": phases["actor_critic"] / len(times),
             "tflop_per_update": flops / 1e12, "achieved_tflops": flops / mean / 1e12,
             "peak_fraction": flops / mean / peak if peak else None,
-            "peak_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20,
+            "peak_rss_gib": peak_rss,
             "load_before": os.getloadavg()[0], **floor}
 
 

@@ -35,7 +35,8 @@ class TwoHot:
 
     def mean(self) -> torch.Tensor:
         probs = torch.softmax(self.logits, -1)
-        return symexp(probs @ self.bins)
+        with torch.autocast(probs.device.type, enabled=False):   # E[bin] in fp32 under bf16 autocast too
+            return symexp(probs @ self.bins)
 
     def log_prob(self, x: torch.Tensor) -> torch.Tensor:
         below, above, w_below, w_above = twohot_weights(symlog(x.float()), self.bins)

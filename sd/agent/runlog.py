@@ -93,7 +93,9 @@ class Averager:
         tensors = [k for k, v in values.items() if hasattr(v, "detach")]
         if tensors:   # one device->host copy for all tensor metrics, not one per metric
             import torch
-            flat = torch.stack([values[k].detach().float().reshape(()) for k in tensors]).tolist()
+            device = values[tensors[0]].device
+            flat = torch.stack([values[k].detach().to(device, torch.float64).reshape(())
+                                for k in tensors]).tolist()
             values.update(zip(tensors, flat))
         for key, value in values.items():
             value = float(value)
