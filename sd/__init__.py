@@ -18,8 +18,8 @@ if _os.environ["MUJOCO_GL"] == "egl":
 # 2-core dev machine at load ~3, an S update took 40-45 s with the default policy and
 # 17-19 s with PASSIVE, and one policy step 187 ms vs 3.9 ms. It only takes effect if set
 # before torch is first imported, hence here; a user's value wins. On a machine a run has
-# to itself, OMP_WAIT_POLICY=ACTIVE is faster for small models (BENCHMARKS.md: 1.07 s vs
-# ~1.7-2.3 s per update of the small model at 2 threads; no change at size S).
+# to itself, OMP_WAIT_POLICY=ACTIVE is faster for small models (BENCHMARKS.md: ~1.0 s vs
+# 1.4-2.3 s per update of the small model at 2 threads; no change at size S).
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # Reuse freed memory instead of page-faulting fresh mmaps for every large tensor (sd/malloc.py;
