@@ -100,17 +100,14 @@ def build_theirs(repo: Path):
 
 def build_ours(precision: str):
     from sd.agent.agent import Agent
+    from sd.agent.bench import random_batch
     from sd.agent.config import make_config
     from sd.method import load_method
 
     cfg = make_config(size="s", sets=[f"agent.batch_size={B}", f"agent.batch_length={T}",
                                       f"agent.precision={precision}"])
     agent = Agent(cfg.agent, load_method("dreamer"), A, "cpu", seed=0)
-    rng = np.random.default_rng(0)
-    batch = {"image": rng.integers(0, 256, (B, T, SIDE, SIDE, 3), dtype=np.uint8),
-             "action": rng.uniform(-1, 1, (B, T, A)).astype(np.float32),
-             "reward": rng.normal(size=(B, T)).astype(np.float32),
-             "is_first": np.eye(1, T, dtype=bool).repeat(B, 0), "is_terminal": np.zeros((B, T), bool)}
+    batch = random_batch(B, T, A)
     return lambda: agent.update(batch)
 
 
@@ -123,6 +120,9 @@ def main(argv=None) -> int:
     p.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="ours (theirs stays fp32)")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args(argv)
+    if args.pairs < 1:
+        print(f"--pairs {args.pairs}: need at least 1 timed pair", file=sys.stderr)
+        return 2
     if not (args.repo / "dreamer.py").is_file() or not (args.repo / "configs.yaml").is_file():
         print(f"--repo {args.repo}: not a dreamerv3-torch checkout (needs dreamer.py and configs.yaml)",
               file=sys.stderr)

@@ -1,5 +1,5 @@
 """`sd bench agent`: seconds per update (world model + actor-critic) per size preset and
-precision on random replay-shaped batches, FLOPs per update (torch FlopCounterMode:
+precision on random replay-shaped batches, FLOPs per update (torch's FLOP formulas:
 matmuls and convolutions, forward + backward), the fraction of the machine's peak,
 peak RSS; optionally the collection speed (env steps/s with the policy acting).
 
@@ -37,37 +37,19 @@ def peak_flops(device: str, precision: str, threads: int) -> float | None:
     return threads * ghz * 1e9 * per_cycle
 
 
-def _flop_count_mode():
-    from torch.utils._python_dispatch import TorchDispatchMode
-    from torch.utils.flop_counter import flop_registry
-
-    class FlopCount(TorchDispatchMode):
-        """Counts matmul/conv FLOPs (forward and backward) with torch's formulas; unlike
-        FlopCounterMode it needs no module hooks (which trip over frozen modules)."""
-
-        flops = 0
-
-        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-            kwargs = kwargs or {}
-            out = func(*args, **kwargs)
-            fn = flop_registry.get(func._overloadpacket)
-            if fn is not None:
-                self.flops += fn(*args, **kwargs, out_val=out)
-            return out
-
-    return FlopCount
-
-
 # matmul / convolution ops the kernel floor replays (forward and backward)
 _KERNEL_OPS = ("mm", "addmm", "bmm", "baddbmm", "addbmm", "mv", "addmv", "dot",
                "convolution", "convolution_backward")
 
 
 def _kernel_recorder():
-    """A dispatch mode that counts the matmul/conv calls of a region by signature
-    (op, tensor shapes/strides/dtypes, other arguments), keeping no tensors alive."""
+    """A dispatch mode over one update: counts matmul/conv FLOPs (forward and backward) with
+    torch's formulas -- unlike FlopCounterMode it needs no module hooks, which trip over
+    frozen modules -- and counts those calls by signature (op, tensor shapes/strides/dtypes,
+    other arguments) for the kernel floor, keeping no tensors alive."""
     import torch
     from torch.utils._python_dispatch import TorchDispatchMode
+    from torch.utils.flop_counter import flop_registry
 
     def describe(x):
         if isinstance(x, torch.Tensor):
@@ -79,6 +61,7 @@ def _kernel_recorder():
     class KernelRecorder(TorchDispatchMode):
         def __init__(self):
             super().__init__()
+            self.flops = 0
             self.calls: dict = {}
 
         def __torch_dispatch__(self, func, types, args=(), kwargs=None):
@@ -86,9 +69,25 @@ def _kernel_recorder():
             if func._overloadpacket.__name__ in _KERNEL_OPS:
                 key = (func, describe(tuple(args)), describe(tuple(sorted(kwargs.items()))))
                 self.calls[key] = self.calls.get(key, 0) + 1
-            return func(*args, **kwargs)
+            out = func(*args, **kwargs)
+            fn = flop_registry.get(func._overloadpacket)
+            if fn is not None:
+                self.flops += fn(*args, **kwargs, out_val=out)
+            return out
 
     return KernelRecorder
+
+
+def random_batch(B: int, T: int, action_dim: int, seed: int = 0) -> dict:
+    """A replay-shaped batch of random data (uint8 64x64 images; is_first at t = 0)."""
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    batch = dict(image=rng.integers(0, 256, (B, T, 64, 64, 3), dtype=np.uint8),
+                 action=rng.uniform(-1, 1, (B, T, action_dim)).astype(np.float32),
+                 reward=rng.normal(size=(B, T)).astype(np.float32),
+                 is_first=np.zeros((B, T), bool), is_terminal=np.zeros((B, T), bool))
+    batch["is_first"][:, 0] = True
+    return batch
 
 
 def _materialise(desc, device):
@@ -177,14 +176,12 @@ def run_bench(args) -> list[dict]:
 def _one(spec: dict) -> dict:
     import resource
 
-    import numpy as np
     import torch
 
     from sd.agent.agent import Agent
     from sd.agent.config import default_threads, make_config
     from sd.method import load_method
 
-    FlopCount = _flop_count_mode()
     threads = spec["threads"] or default_threads()
     torch.set_num_threads(threads)
     torch.manual_seed(0)
@@ -194,21 +191,12 @@ def _one(spec: dict) -> dict:
     cfg = make_config(size=spec["size"], sets=sets)
     action_dim = 6
     agent = Agent(cfg.agent, load_method("dreamer"), action_dim, spec["device"], seed=0)
-    rng = np.random.default_rng(0)
-    batch = dict(image=rng.integers(0, 256, (B, T, 64, 64, 3), dtype=np.uint8),
-                 action=rng.uniform(-1, 1, (B, T, action_dim)).astype(np.float32),
-                 reward=rng.normal(size=(B, T)).astype(np.float32),
-                 is_first=np.zeros((B, T), bool), is_terminal=np.zeros((B, T), bool))
-    batch["is_first"][:, 0] = True
+    batch = random_batch(B, T, action_dim)
     for _ in range(spec["warmup"]):
         agent.update(batch)
-    with FlopCount() as counter:
+    with _kernel_recorder()() as recorder:        # FLOPs, and the kernels the floor replays
         agent.update(batch)
-    flops = counter.flops
-    recorder = None
-    if spec.get("kernel_floor"):
-        with _kernel_recorder()() as recorder:
-            agent.update(batch)
+    flops = recorder.flops
     times, cpu, phases = [], [], {}
     for _ in range(spec["updates"]):
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -219,7 +207,7 @@ def _one(spec: dict) -> dict:
     peak = peak_flops(spec["device"], spec["precision"], threads)
     peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
     # replayed after the timing and the RSS reading: its tensors are not the update's
-    floor = kernel_floor(recorder.calls, spec["device"]) if recorder is not None else {}
+    floor = kernel_floor(recorder.calls, spec["device"]) if spec.get("kernel_floor") else {}
     return {"size": spec["size"], "precision": spec["precision"], "batch": spec["batch"],
             "threads": threads, "s_per_update": mean, "median": statistics.median(times),
             "min": min(times), "times": times,
