@@ -1,21 +1,43 @@
 # The two commands of the README: `make tables` (the main job) and `make test`.
 # Both set up what is missing first (system libs when root, .venv, pinned packages).
+# `make report` builds whatever the HTML report shows that is not there yet (figures after
+# `make tables`) and then the report, <results root of PROFILE>/report.html.
 SHELL := /bin/bash
 VENV := .venv
 export MUJOCO_GL ?= egl
 PROFILE ?= quick
 JOBS ?= 2
+SNAKEMAKE = $(VENV)/bin/snakemake
 
-.PHONY: setup tables figures test smoke bench clean-results
+.PHONY: setup tables figures report test smoke bench clean-results
 
 setup:
 	@bash scripts/setup.sh
 
 tables: setup
-	$(VENV)/bin/snakemake -j$(JOBS) tables --config profile=$(PROFILE)
+	$(SNAKEMAKE) -j$(JOBS) tables --config profile=$(PROFILE)
 
 figures: setup
-	$(VENV)/bin/snakemake -j$(JOBS) figures --config profile=$(PROFILE)
+	$(SNAKEMAKE) -j$(JOBS) figures --config profile=$(PROFILE)
+
+# The profile's results root (its `results:` key), or its config error in one line.
+define RESULTS_ROOT_PY
+import sys
+from analysis.study import load_study
+from sd.errors import UserError
+try:
+    print(load_study({"profile": sys.argv[1]}).results)
+except UserError as exc:
+    sys.exit(f"study config error: {exc}")
+endef
+export RESULTS_ROOT_PY
+
+# Snakemake's own --report-after-run: run `all` (tables and figures; finished runs are
+# reused), then render every output marked for the report.
+report: setup
+	@root=$$($(VENV)/bin/python -c "$$RESULTS_ROOT_PY" $(PROFILE)) && set -x && \
+	$(SNAKEMAKE) -j$(JOBS) all --config profile=$(PROFILE) \
+		--report $$root/report.html --report-after-run
 
 test: setup
 	$(VENV)/bin/python -m pytest -q tests

@@ -4,7 +4,9 @@
 #   snakemake -j2 figures --config profile=smoke
 #   snakemake -j2 results/figures/dmc-curves.png # one figure and only the runs it needs
 #   snakemake -j2 all --config profile=paper     # everything (better: --profile profiles/slurm)
-#   snakemake --report results/report.html       # HTML report of the tables and figures
+#   snakemake -j2 all --report results/report.html --report-after-run   # (`make report`)
+#                                                # everything, then the HTML report of it
+#   snakemake --report results/report.html tables  # report of what `tables` made
 #
 # The study (which tasks x methods x seeds, budgets, tables, figures) is a profile under
 # configs/study/, validated against workflow/schemas/study.schema.yaml. Rules live in

@@ -9,8 +9,11 @@
     mask_quality  the table of mask sources vs ground truth (from `sd masks eval`)
     pipeline   what the Snakemake rules run (workflow/scripts/ are thin wrappers)
     labels     display names of tasks and methods
-    reference  the paper's reported numbers (DESIGN.md §8)
-    atomic     atomic file writes (temp file + os.replace)
+    reference  the paper's reported numbers (docs/design.md §8)
+    reference_curves/  published learning curves (official DreamerV3 on DMC vision) that
+               curves figures can draw beside ours (`reference: dreamerv3`)
+
+File writes go through sd.atomic (torch-free; every output mode 0644).
 
 Nothing here imports torch or the simulators (study.py asks sd.method about method names,
 which does), so tables and figures run anywhere pandas does.

@@ -27,7 +27,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 
-from analysis import atomic, labels, stats  # noqa: E402
+from analysis import labels, stats  # noqa: E402
+from sd import atomic  # noqa: E402
 from analysis.aggregate import Tidy  # noqa: E402
 
 FORMATS = (".png", ".pdf")
@@ -44,6 +45,7 @@ class FigureSpec:
     final_fraction: float = 0.1
     footnote: str = ""                  # budget line(s), printed small under the figure
     run_dirs: dict | None = None        # (task, method, seed) -> run dir (qualitative)
+    reference: str | None = None        # published curves drawn beside ours (curves): dreamerv3
 
 
 def render(data: Tidy, spec: FigureSpec, out_stem) -> list[Path]:
@@ -57,7 +59,7 @@ def render(data: Tidy, spec: FigureSpec, out_stem) -> list[Path]:
     outputs = []
     for ext in FORMATS:
         path = Path(f"{out_stem}{ext}")
-        atomic.save_figure(fig, path, dpi=DPI, bbox_inches="tight")
+        atomic.atomic_save_figure(fig, path, dpi=DPI, bbox_inches="tight")
         outputs.append(path)
     plt.close(fig)
     return outputs
@@ -161,8 +163,44 @@ def draw_curves(data: Tidy, spec: FigureSpec):
                          palette=palette, errorbar="se", ax=ax, linewidth=1.5)
             ax.set_xlabel("env steps")
             ax.set_ylabel("test return")
+            if spec.reference:
+                _reference_curves(ax, spec.reference, task, float(sel.step.max()))
         ax.set_title(labels.task_label(task), fontsize=10)
     return _finish(fig, axes, spec)
+
+
+REFERENCE_DIR = Path(__file__).resolve().parent / "reference_curves"
+REFERENCES = {
+    # name -> (file, legend label)
+    "dreamerv3": ("dreamerv3_dmcvision.json",
+                  "DreamerV3 official (clean, size S, ratio 512; 5 seeds, min-max)"),
+}
+
+
+def reference_curves(name: str, task: str) -> pd.DataFrame:
+    """Published per-seed curves of `task` as a tidy frame (seed, step, return); empty when
+    the reference has no such task."""
+    file, _ = REFERENCES[name]
+    table = __import__("json").loads((REFERENCE_DIR / file).read_text())["tasks"].get(task, {})
+    rows = [{"seed": seed, "step": x, "return": y}
+            for seed, curve in table.items() for x, y in zip(curve["steps"], curve["returns"])]
+    return pd.DataFrame(rows, columns=["seed", "step", "return"])
+
+
+def _reference_curves(ax, name: str, task: str, last_step: float) -> None:
+    """Mean and min-max band of the reference's seeds, up to its first point past our last
+    evaluation (the reference is binned coarsely: DreamerV3's scores every 30k steps)."""
+    curves = reference_curves(name, task)
+    if curves.empty:
+        return
+    steps = np.sort(curves.step.unique())
+    past = steps[steps >= last_step]
+    stop = past[0] if len(past) else steps[-1]
+    sel = curves[curves.step <= stop].groupby("step")["return"]
+    lo, hi, mean = sel.min(), sel.max(), sel.mean()
+    ax.fill_between(mean.index, lo.values, hi.values, color="0.6", alpha=0.25, linewidth=0)
+    ax.plot(mean.index, mean.values, color="0.3", linestyle="--", linewidth=1.2,
+            marker="o", markersize=3, label=REFERENCES[name][1])
 
 
 def draw_iou_vs_return(data: Tidy, spec: FigureSpec):

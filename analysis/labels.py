@@ -19,6 +19,8 @@ _BASE = {
     "as-input": "As Input",
     "naive-l2": "Naive L2",
     "no-sg": "No SG",
+    "random": "Random",
+    "dreamerv3-torch": "DreamerV3 (dreamerv3-torch)",
 }
 _BASE_TEX = {
     "dreamer": "Dreamer",
@@ -28,6 +30,8 @@ _BASE_TEX = {
     "as-input": "As Input",
     "naive-l2": r"Naive $L_2$",
     "no-sg": "No SG",
+    "random": "Random",
+    "dreamerv3-torch": "DreamerV3 (dreamerv3-torch)",
 }
 _MODEL = {"persam": "PerSAM", "segformer": "SegFormer"}
 # Mask models that, without pretrained weights, are offline substitutes (sd masks fit

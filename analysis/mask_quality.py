@@ -8,7 +8,8 @@ import html
 
 import pandas as pd
 
-from analysis import atomic, labels
+from analysis import labels
+from sd import atomic
 
 COLUMNS = ["task", "spec", "label", "name", "n_examples", "seed", "frames", "iou", "precision",
            "recall", "frame_iou_p10", "empty_pred_frac", "fit_seconds", "predict_ms_per_frame_batch1"]
@@ -45,11 +46,11 @@ def write(frame: pd.DataFrame, out: dict, *, profile: str) -> None:
           "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     md += ["| " + " | ".join(r) + " |" for r in rows]
     md += ["", f"- {NOTE}", f"- Study profile {profile}."]
-    atomic.write_text(out["md"], "\n".join(md) + "\n")
-    atomic.write_csv(out["csv"], frame)
+    atomic.atomic_write_text(out["md"], "\n".join(md) + "\n")
+    atomic.atomic_write_csv(out["csv"], frame)
     head = "".join(f"<th>{html.escape(h)}</th>" for h in HEADER)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
-    atomic.write_text(out["html"], (
+    atomic.atomic_write_text(out["html"], (
         "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Mask sources</title></head><body>"
         f"<h2>Mask sources vs ground truth</h2><table><thead><tr>{head}</tr></thead>"
         f"<tbody>{body}</tbody></table><p>{html.escape(NOTE)}</p></body></html>\n"))

@@ -8,7 +8,8 @@ bootstrap_reps, confidence, seed).
 """
 from __future__ import annotations
 
-from analysis import atomic, labels, stats, tables
+from analysis import labels, stats, tables
+from sd import atomic
 from analysis.aggregate import load_runs
 
 
@@ -22,7 +23,7 @@ def make_aggregate(records, analysis: dict, out: dict) -> None:
     runs = runs.rename(columns={"iou": "train_iou"})
     for name, frame in (("evals", data.evals), ("episodes", data.episodes),
                         ("metrics", data.metrics), ("runs", runs)):
-        atomic.write_csv(out[name], frame)
+        atomic.atomic_write_csv(out[name], frame)
 
 
 def make_table(params: dict, out: dict) -> tables.Table:
@@ -46,10 +47,10 @@ def _make_table(params: dict, out: dict) -> tables.Table:
     table = tables.build_table(summary, title=spec["title"], methods=params["methods"],
                                tasks=params["tasks"], reference_columns=spec.get("reference", False),
                                notes=notes)
-    atomic.write_text(out["md"], tables.to_markdown(table))
-    atomic.write_text(out["tex"], tables.to_latex(table))
-    atomic.write_csv(out["csv"], tables.to_frame(table))
-    atomic.write_text(out["html"], tables.to_html(table))
+    atomic.atomic_write_text(out["md"], tables.to_markdown(table))
+    atomic.atomic_write_text(out["tex"], tables.to_latex(table))
+    atomic.atomic_write_csv(out["csv"], tables.to_frame(table))
+    atomic.atomic_write_text(out["html"], tables.to_html(table))
     return table
 
 
@@ -70,7 +71,8 @@ def _make_figure(params: dict, out_stem: str):
         final_fraction=params["analysis"]["final_fraction"],
         footnote=" ".join(filter(None, [f"study profile {params['profile']}: " + "; ".join(params["budget"]),
                                         labels.offline_note(params["methods"])])),
-        run_dirs={(r["task"], r["method"], r["seed"]): r["dir"] for r in params["runs"]})
+        run_dirs={(r["task"], r["method"], r["seed"]): r["dir"] for r in params["runs"]},
+        reference=spec.get("reference"))
     return figures.render(data, fig_spec, out_stem)
 
 

@@ -1,4 +1,4 @@
-"""The paper's reported final performance (DESIGN.md §8: 1M env steps, mean +- SEM over
+"""The paper's reported final performance (docs/design.md §8: 1M env steps, mean +- SEM over
 4 seeds; Tables 1 and 2 of the paper). Shown as "paper" columns beside ours in tables
 with `reference: true`."""
 

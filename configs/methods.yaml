@@ -1,4 +1,4 @@
-# The method table of DESIGN.md §4 as data. Every method is one point in this space;
+# The method table of docs/design.md §4 as data. Every method is one point in this space;
 # the agent is never copied per variant. Fields:
 #   env            distracted | clean      which environment the run trains and evaluates on
 #   encoder_input  raw | masked            what the encoder sees (masked = obs * mask_fm)

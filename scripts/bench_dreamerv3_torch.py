@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
 import sys
 import time
@@ -29,6 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from peer_dreamerv3_torch import merge, yaml12_loader  # noqa: E402 (the same config reading)
+
 B, T, A, SIDE = 16, 64, 6, 64
 
 
@@ -37,27 +39,6 @@ def _stub_unused_imports() -> None:
         sys.modules.setdefault(name, types.ModuleType(name))
     sys.modules["envs"].__path__ = []
     sys.modules["parallel"].Parallel = sys.modules["parallel"].Damy = None
-
-
-def _yaml12_loader():
-    """PyYAML reads `3e-5` as a string (YAML 1.1); dreamer.py's ruamel reads a float."""
-    import yaml
-
-    class Loader(yaml.SafeLoader):
-        pass
-
-    Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(
-        r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|[0-9][0-9_]*[eE][-+]?[0-9]+"
-        r"|\.[0-9_]+(?:[eE][-+]?[0-9]+)?|\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"), list("-+0123456789."))
-    return Loader
-
-
-def _merge(base: dict, update: dict) -> None:
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            _merge(base[key], value)
-        else:
-            base[key] = value
 
 
 class _Space:
@@ -73,10 +54,10 @@ def build_theirs(repo: Path):
     import dreamer
     import tools
 
-    configs = yaml.load((repo / "configs.yaml").read_text(), Loader=_yaml12_loader())
+    configs = yaml.load((repo / "configs.yaml").read_text(), Loader=yaml12_loader())
     merged: dict = {}
     for name in ("defaults", "dmc_vision"):
-        _merge(merged, configs[name])
+        merge(merged, configs[name])
     config = argparse.Namespace(**{k: tools.args_type(v)(v) for k, v in merged.items()})
     config.device, config.compile, config.precision = "cpu", False, 32
     config.batch_size, config.batch_length, config.size, config.num_actions = B, T, (SIDE, SIDE), A

@@ -1,6 +1,6 @@
 """Segmentation Dreamer's change to DreamerV3, in one place.
 
-A method (DESIGN.md §4, `configs/methods.yaml`) is a point in a small space: what the
+A method (docs/design.md §4, `configs/methods.yaml`) is a point in a small space: what the
 encoder sees, what the RGB decoder reconstructs, where the relevance mask comes from,
 and whether a binary mask head with stop-gradient and selective L2 is used. The world
 model owns one `ReconstructionObjective` and asks it for the encoder input and for the

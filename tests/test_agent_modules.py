@@ -137,6 +137,70 @@ def test_agent_update_and_act():
     assert torch.equal(h, h3) and torch.equal(z, z3) and not np.allclose(a2, a3)
 
 
+def masked_by_hand(image, mask):
+    """(H,W,3) uint8 -> (3,H,W) float32 in [-0.5, 0.5], black (-0.5) outside mask."""
+    x = image.astype(np.float64) / 255.0 - 0.5
+    if mask is not None:
+        x = np.where(mask[..., None], x, -0.5)
+    return torch.from_numpy(x.transpose(2, 0, 1).astype(np.float32))
+
+
+class _FakeEnv:
+    """Three-step episodes of random frames, GT mask and parts (3 parts), like SDEnv's obs."""
+
+    def __init__(self):
+        self.rng = np.random.default_rng(0)
+        self.t = 0
+
+    def _obs(self):
+        parts = self.rng.integers(0, 4, (64, 64)).astype(np.uint8)
+        return {"image": self.rng.integers(0, 256, (64, 64, 3), dtype=np.uint8),
+                "mask": parts > 0, "parts": parts}
+
+    def reset(self, seed=None):
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), 0.0, False, self.t >= 3, {}
+
+
+@pytest.mark.parametrize("method, masked_by", [("as-input@corrupt-drop0.5", "mask_fm"),
+                                               ("sd-approx@corrupt-drop0.5", None),
+                                               ("sd-gt", None)])
+def test_acting_feeds_the_encoder_what_the_method_prescribes(method, masked_by):
+    """At test time (evaluate, through the Driver and the mask obs hook) As Input's encoder
+    sees the observation masked by mask_fm, never by the GT mask; other methods see it raw
+    and need no mask to act."""
+    from sd.agent.driver import Driver, evaluate
+    from sd.masks import load_mask_source, make_obs_hook
+
+    spec = load_method(method)
+    assert spec.needs_mask_at_test == (masked_by is not None)
+    agent = Agent(tiny(), spec, A, seed=0)
+    seen, given = [], []
+    agent.wm.encoder.register_forward_pre_hook(lambda module, args: seen.append(args[0].clone()))
+    hook = make_obs_hook(load_mask_source("corrupt-drop0.5", seed=0))
+    driver = Driver(_FakeEnv(), lambda obs: given.append(hook(obs)) or given[-1])
+    evaluate(agent, driver, 1, [0], "mode", torch.Generator().manual_seed(0))
+    assert len(seen) == len(given) - 1 == 3                    # the last obs is not acted on
+    differs = 0
+    for x, obs in zip(seen, given):
+        assert x.shape == (1, 1, 3, 64, 64)
+        want = masked_by_hand(obs["image"], obs[masked_by] if masked_by else None)
+        torch.testing.assert_close(x[0, 0], want, rtol=0, atol=1e-7)
+        if masked_by:
+            gt_masked = masked_by_hand(obs["image"], obs["mask"])
+            differs += not torch.allclose(x[0, 0], gt_masked)
+    if masked_by:
+        assert differs == len(seen)                            # mask_fm != GT in every frame
+        with pytest.raises(KeyError):                          # no mask_fm, no action
+            agent.act({"image": given[0]["image"]}, agent.initial_state(), True)
+    else:
+        agent.act({"image": given[0]["image"]}, agent.initial_state(), True)
+
+
 def test_update_is_deterministic_given_seed():
     metrics = []
     for _ in range(2):
@@ -160,7 +224,7 @@ def test_config_presets_and_overrides():
 
 
 @pytest.mark.parametrize("kwargs,match", [
-    (dict(size="huge"), "unknown size 'huge'; valid: m, s, tiny, xs"),
+    (dict(size="huge"), "unknown size 'huge'; valid: cpu, m, s, tiny, xs"),
     (dict(sets=["agent.unit=3"]), "unknown config key 'agent.unit'"),
     (dict(sets=["noequals"]), "key=value"),
     (dict(sets=["agent.units=abc"]), "not a valid int"),

@@ -109,3 +109,28 @@ def test_qualitative_shows_the_latest_frame_of_each_run(data):
     titles = [ax.get_title() for ax in fig.axes]
     assert titles[0] == "Cartpole Swingup - SD^GT (seed 0, step00019000)"
     assert len(titles) == 4
+
+
+def test_curves_draw_the_official_reference_up_to_past_our_last_step(data):
+    """reference: dreamerv3 adds the official DreamerV3 scores (5 seeds, binned every 30k
+    env steps): the mean line and the min-max band, cut at the first bin past our last
+    evaluation (19,000 steps here -> only the 30k bin)."""
+    import json
+
+    table = json.loads((figures.REFERENCE_DIR / "dreamerv3_dmcvision.json").read_text())
+    seeds = table["tasks"]["dmc/cartpole-swingup"]
+    assert len(seeds) == 5
+    first = [curve["returns"][0] for curve in seeds.values()]
+    assert [curve["steps"][0] for curve in seeds.values()] == [30000] * 5
+    fig_spec = spec("curves", ["dreamer"], ["dmc/cartpole-swingup"])
+    fig_spec.reference = "dreamerv3"
+    fig = figures.draw_curves(data, fig_spec)
+    ax = visible(fig)[0]
+    ref = [line for line in ax.get_lines() if line.get_label().startswith("DreamerV3 official")]
+    assert len(ref) == 1
+    assert list(ref[0].get_xdata()) == [30000]
+    assert ref[0].get_ydata()[0] == pytest.approx(np.mean(first))
+    assert any(name.startswith("DreamerV3 official") for name in legend_names(fig))
+    # a task the reference does not have gets no reference line
+    fig_spec = spec("curves", ["dreamer"], ["dmc/cartpole-swingup"])
+    assert figures.reference_curves("dreamerv3", "metaworld/door-open").empty

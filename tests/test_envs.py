@@ -107,6 +107,83 @@ def test_masks_distraction_and_seeding(task):
         clean.close()
 
 
+SAWYER = {"right_arm_base_link", "right_l0", "right_l1", "right_l2", "right_l3", "right_l4",
+          "right_l5", "right_l6", "right_hand", "leftpad", "rightpad"}
+# Hand-written from the paper's choice (agent body + the objects it acts on), not from the
+# selectors in configs/tasks.yaml: task -> (labels that must show inside the GT mask in some
+# frame, labels that must show in some frame but never inside it). A label is the body a
+# pixel's geom belongs to, or "world/<geom>" for geoms on the world body; "-1" is the skybox.
+_DMC_BG = {"-1"}
+GEOM_TRUTH = {
+    "dmc/cartpole-swingup": ({"cart", "pole_1"}, _DMC_BG | {"world/floor"}),
+    "dmc/cartpole-swingup-sparse": ({"cart", "pole_1"}, _DMC_BG | {"world/floor"}),
+    "dmc/cheetah-run": ({"torso", "bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot"},
+                        _DMC_BG | {"world/ground"}),
+    "dmc/hopper-stand": ({"torso", "pelvis", "thigh", "calf", "foot"}, _DMC_BG | {"world/floor"}),
+    "dmc/reacher-easy": ({"world/root", "arm", "hand", "finger", "world/target"},
+                         {"world/ground", "world/wall_x", "world/wall_y", "world/wall_neg_x",
+                          "world/wall_neg_y"}),
+    "dmc/walker-run": ({"torso", "right_thigh", "right_leg", "right_foot", "left_thigh",
+                        "left_leg", "left_foot"}, _DMC_BG | {"world/floor"}),
+    "metaworld/button-press-topdown": (SAWYER | {"buttonbox", "button"}, set()),
+    "metaworld/coffee-button": (SAWYER | {"cm_link", "cmbutton", "mug"}, set()),
+    "metaworld/door-open": (SAWYER | {"door_link", "doorlockB"}, set()),
+    "metaworld/drawer-close": (SAWYER | {"drawercase_link", "drawer_link"}, set()),
+    "metaworld/drawer-open": (SAWYER | {"drawercase_link", "drawer_link"}, set()),
+    "metaworld/handle-press": (SAWYER | {"hdlprs", "handle_link"}, set()),
+}
+# floor, table, the table's walls, the Sawyer's pedestal and head screen: never relevant
+_METAWORLD_NOT = {"world/floor", "tablelink", "RetainingWall", "pedestal", "head"}
+# may be inside the mask without having to show: the Sawyer's palm body is a pixel or two
+# at 64 x 64, often hidden by the fingers
+MAY_SHOW = {"metaworld": {"hand"}, "dmc": set()}
+
+
+@pytest.mark.parametrize("task", BASE_TASKS)
+def test_gt_mask_is_exactly_the_relevant_geoms(task):
+    """The GT mask, checked against MuJoCo's own segmentation: a pixel is in the mask iff its
+    geom belongs to a hand-listed relevant body; floor, walls, table, skybox never are; every
+    listed body and every part of configs/tasks.yaml shows in some frame."""
+    import mujoco
+
+    suite = task.split("/")[0]
+    relevant, not_relevant = GEOM_TRUTH[task]
+    if suite == "metaworld":
+        not_relevant = not_relevant | _METAWORLD_NOT
+    allowed = relevant | MAY_SHOW[suite]
+    env = sd.envs.make(task, distracted=False, seed=3, render_quality="fast", action_repeat=4)
+    try:
+        model = env.simulator.model
+
+        def label(geom):
+            if geom < 0:
+                return str(geom)
+            body = int(model.geom_bodyid[geom])
+            if body == 0:
+                return "world/" + (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, geom) or f"#{geom}")
+            return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body)
+
+        rng = np.random.default_rng(0)
+        obs, _ = env.reset(seed=11)
+        inside, outside, parts = set(), set(), set()
+        for _ in range(10):
+            seg = env._renderer.segmentation()                     # of the frame just observed
+            names = {int(g): label(int(g)) for g in np.unique(seg)}
+            labels = np.vectorize(names.get, otypes=[object])(seg)
+            expected = np.isin(labels, list(allowed))
+            np.testing.assert_array_equal(obs["mask"], expected)
+            inside |= set(labels[obs["mask"]])
+            outside |= set(labels[~obs["mask"]])
+            parts |= set(np.unique(obs["parts"]).tolist())
+            obs, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        assert relevant <= inside, f"never in the mask: {sorted(relevant - inside)}"
+        assert not inside & not_relevant
+        assert not_relevant <= outside, f"never seen: {sorted(not_relevant - outside)}"
+        assert parts == set(range(len(env.part_names) + 1))       # every part, and background
+    finally:
+        env.close()
+
+
 def test_new_seed_changes_initial_state_and_video():
     env = sd.envs.make("dmc/reacher-easy", seed=0, render_quality="fast")
     try:
@@ -301,12 +378,32 @@ def test_time_limit_is_truncation(task, repeat, decisions):
         env.close()
 
 
-def test_episode_lengths_at_default_repeat():
-    for task, env_steps, agent_steps in [("dmc/cheetah-run", 1000, 500),
-                                         ("metaworld/drawer-open-sparse", 500, 250)]:
-        spec = task_table.get_task(task)
-        assert spec.episode_env_steps == env_steps
-        assert -(-env_steps // 2) == agent_steps
+@pytest.mark.parametrize("task, env_steps, agent_steps, step_through", [
+    ("dmc/cheetah-run", 1000, 500, True),              # the paper: DMC 1000 env steps ...
+    # ... Meta-World 500, action repeat 2 (stepping Meta-World is slow; its time limit is
+    # stepped through in test_time_limit_is_truncation)
+    ("metaworld/drawer-open-sparse", 500, 250, False),
+])
+def test_episode_lengths_at_default_repeat(task, env_steps, agent_steps, step_through):
+    """The env's own episode, stepped to its end at the default action repeat."""
+    assert task_table.get_task(task).episode_env_steps == env_steps
+    env = sd.envs.make(task, distracted=False, with_mask=False, render_quality="fast",
+                       image_size=8)
+    try:
+        assert env.action_repeat == 2 and env.spec_info["episode_agent_steps"] == agent_steps
+        assert env.episode_env_steps == env_steps
+        if not step_through:
+            return
+        env.reset(seed=0)
+        zero = np.zeros(env.action_space.shape, np.float32)
+        decisions, done = 0, False
+        while not done:
+            _, _, terminated, truncated, info = env.step(zero)
+            decisions += 1
+            done = terminated or truncated
+        assert not terminated and decisions == agent_steps and info["env_steps"] == env_steps
+    finally:
+        env.close()
 
 
 def test_action_handling_and_spec_info():

@@ -55,12 +55,23 @@ def test_builtin_clips_decode_to_moving_natural_frames():
         assert np.abs(frames[len(frames) // 2].astype(int) - frames[0]).mean() > 5
 
 
-def test_photo_pan_is_seamless_when_looping():
-    photo = (np.random.default_rng(0).uniform(0, 255, (120, 160, 3))).astype(np.uint8)
-    frames = pan_frames(photo, 16, frames=60)
-    step = np.abs(frames[1].astype(int) - frames[0]).mean()
-    wrap = np.abs(frames[0].astype(int) - frames[-1]).mean()
-    assert wrap < 3 * step + 1
+@pytest.mark.parametrize("seed", range(4))          # the seeds the builtin photo clips use
+def test_photo_pan_is_seamless_when_looping(seed):
+    # a smooth photo, so that the difference between two frames measures how far the
+    # window moved (on noise any two windows differ by the same amount)
+    yy, xx = np.mgrid[0:120, 0:160] / 40.0
+    photo = np.stack([np.sin(xx + 0.5 * yy), np.cos(0.7 * xx - yy), np.sin(0.1 * xx * yy + 1)], -1)
+    photo = ((photo + 1) * 127.5).astype(np.uint8)
+    frames = pan_frames(photo, 16, frames=60, seed=seed).astype(int)
+
+    def move(a, b):
+        return np.abs(frames[a] - frames[b]).mean()
+    steps = [move(i + 1, i) for i in range(len(frames) - 1)]
+    assert min(steps) > 0                                # the window moves every frame
+    # looping (last frame -> first) is one ordinary step: as far as the steps beside it,
+    # neither a jump (a cut) nor a repeated frame (a stall)
+    wrap, around = move(0, -1), (steps[0], steps[-1])
+    assert 0.5 * min(around) < wrap < 1.2 * max(around)
 
 
 def test_folder_source_splits_and_decodes_real_files(tmp_path):

@@ -95,13 +95,39 @@ def test_corrupt_is_deterministic_by_seed_and_needs_gt():
 
 
 def test_obs_hook_adds_mask_fm():
+    from scipy import ndimage
     images, masks, parts = synthetic(1)
     hook = make_obs_hook(load_mask_source("corrupt-erode1", seed=0))
     obs = {"image": images[0], "mask": masks[0], "parts": parts[0]}
     out = hook(obs)
     assert "mask_fm" not in obs and out["image"] is obs["image"]
-    assert out["mask_fm"].shape == (64, 64) and out["mask_fm"].dtype == bool
-    assert out["mask_fm"].sum() < masks[0].sum() and not (out["mask_fm"] & ~masks[0]).any()
+    assert out["mask_fm"].dtype == bool
+    # erosion by the radius-1 disk, i.e. the 3x3 cross
+    cross = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], bool)
+    np.testing.assert_array_equal(out["mask_fm"], ndimage.binary_erosion(masks[0], cross, border_value=1))
+
+
+def test_random_source_state_resumes_the_same_masks(tmp_path):
+    """What a training checkpoint saves of a random corruption (plain data, loadable with
+    weights_only=True) makes a fresh source draw on exactly where the first one was."""
+    _, masks, parts = synthetic(12)
+    obs = [{"image": np.zeros((64, 64, 3), np.uint8), "mask": m, "parts": p}
+           for m, p in zip(masks, parts)]
+    spec = "corrupt-drop0.5+flicker0.2+erode1"
+    hook = make_obs_hook(load_mask_source(spec, seed=7))
+    for o in obs[:5]:
+        hook(o)
+    torch.save({"obs_hook": hook.state_dict()}, tmp_path / "ckpt.pt")
+    want = [hook(o)["mask_fm"] for o in obs[5:]]
+
+    resumed = make_obs_hook(load_mask_source(spec, seed=7))
+    resumed.load_state_dict(torch.load(tmp_path / "ckpt.pt", weights_only=True)["obs_hook"])
+    got = [resumed(o)["mask_fm"] for o in obs[5:]]
+    assert all((a == b).all() for a, b in zip(got, want))
+    restarted = make_obs_hook(load_mask_source(spec, seed=7))      # what resume did before
+    assert any((restarted(o)["mask_fm"] != w).any() for o, w in zip(obs[5:], want))
+    with pytest.raises(ValueError, match="corrupt-drop0.3"):
+        load_mask_source("corrupt-drop0.3").load_state_dict(hook.state_dict())
 
 
 # --- augmentation -------------------------------------------------------------------------

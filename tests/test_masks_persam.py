@@ -119,6 +119,13 @@ def test_save_and_load_with_a_local_checkpoint(tmp_path):
     test = frames(2, seed=3)
     assert (loaded.predict(test) == model.predict(test)).all()
     assert str(tmp_path / "sam") in loaded.name
+    # a reference file carrying a pickled object is refused in one line, never unpickled
+    good = (tmp_path / "persam" / "reference.npz").read_bytes()
+    np.savez(tmp_path / "persam" / "reference.npz", feat=np.array([{"x": 1}], dtype=object))
+    with pytest.raises(UserError, match="corrupt PerSAM model directory.*allow_pickle") as err:
+        load_mask_source("persam-1", model_dir=tmp_path / "persam")
+    assert "\n" not in str(err.value)
+    (tmp_path / "persam" / "reference.npz").write_bytes(good)
     (tmp_path / "sam" / "config.json").unlink()                    # not a checkpoint any more
     with pytest.raises(UserError, match="cannot be loaded here.*no config.json"):
         load_mask_source("persam-1", model_dir=tmp_path / "persam")

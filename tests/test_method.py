@@ -1,5 +1,5 @@
 """SD's objective on hand-built tensors: masked targets, selective L2, mask head, stop-grad,
-and the method table's wiring (DESIGN.md §4)."""
+and the method table's wiring (docs/design.md §4)."""
 import pytest
 import torch
 
@@ -35,8 +35,33 @@ def make_batch(seed=0):
     image = torch.randint(0, 256, (B, T, H, W, 3), generator=g, dtype=torch.uint8)
     mask = torch.rand(B, T, H, W, generator=g) > 0.5
     mask_fm = mask.clone()
-    mask_fm[..., 0, :] = False          # the mask model misses the top row
+    mask_fm[..., 0, :] = False          # the mask model misses the top row ...
+    mask_fm[..., -1, :] = True          # ... and claims the whole bottom row
+    assert (mask & ~mask_fm).any() and (mask_fm & ~mask).any()
     return {"image": image, "mask": mask, "mask_fm": mask_fm}
+
+
+def by_hand(batch, mask_key=None):
+    """(B,T,3,H,W) float32 image in [-0.5, 0.5], black (-0.5) outside batch[mask_key]:
+    written from the definition with no sd.method helper, so the tests below do not
+    check the code against itself."""
+    image = batch["image"].double() / 255.0 - 0.5                  # (B,T,H,W,3)
+    if mask_key is not None:
+        keep = batch[mask_key].unsqueeze(-1)                        # (B,T,H,W,1)
+        image = torch.where(keep, image, torch.full_like(image, -0.5))
+    return image.permute(0, 1, 4, 2, 3).float()
+
+
+def summed_sq(pred, target, keep=None):
+    """sum over (3,H,W) of (pred - target)^2, pixels outside `keep` (B,T,H,W) left out."""
+    err = (pred.double() - target.double()) ** 2
+    if keep is not None:
+        err = err * keep.unsqueeze(2).double()
+    return err.sum((-3, -2, -1)).float()
+
+
+def logit(p):
+    return float(torch.logit(torch.tensor(p, dtype=torch.float64)))
 
 
 def test_method_table_is_complete_and_valid():
@@ -82,11 +107,18 @@ def test_masked_target_is_black_outside_mask():
     inside = batch["mask"].unsqueeze(2).expand_as(target)
     assert torch.equal(target[inside], raw[inside])
     assert torch.all(target[~inside] == -0.5)                      # black in [-0.5, 0.5]
+    torch.testing.assert_close(raw, by_hand(batch), rtol=0, atol=1e-7)
+    torch.testing.assert_close(apply_mask(raw, batch["mask"]), by_hand(batch, "mask"), rtol=0, atol=1e-7)
+    # SD-GT masks with the GT mask, never with mask_fm (they differ in this batch)
+    torch.testing.assert_close(target, by_hand(batch, "mask"), rtol=0, atol=1e-7)
+    assert not torch.allclose(target, by_hand(batch, "mask_fm"))
     # the encoder still sees the raw image for SD-GT ...
-    assert torch.equal(obj.encoder_input(batch), raw)
-    # ... and the masked one (mask_fm) for As Input
+    torch.testing.assert_close(obj.encoder_input(batch), by_hand(batch), rtol=0, atol=1e-7)
+    # ... and the one masked by mask_fm (not the GT mask) for As Input
     as_input = ReconstructionObjective(load_method("as-input"), TinyDecoder)
-    assert torch.equal(as_input.encoder_input(batch), apply_mask(raw, batch["mask_fm"]))
+    got = as_input.encoder_input(batch)
+    torch.testing.assert_close(got, by_hand(batch, "mask_fm"), rtol=0, atol=1e-7)
+    assert not torch.allclose(got, by_hand(batch, "mask"))
 
 
 def test_dreamer_image_loss_is_summed_squared_error():
@@ -94,37 +126,66 @@ def test_dreamer_image_loss_is_summed_squared_error():
     obj = ReconstructionObjective(load_method("dreamer"), TinyDecoder)
     pred = torch.zeros(B, T, 3, H, W)
     terms, _ = obj.losses(torch.zeros(B, T, F), pred, batch)
-    expected = image_to_float(batch["image"]).square().sum((-3, -2, -1))
+    expected = summed_sq(pred, by_hand(batch))
     assert set(terms) == {"image"}
     torch.testing.assert_close(terms["image"], expected)
+
+
+# Head probabilities per image column, and which of them count as mask_SD (> 0.9), written
+# out by hand: 0.95 and 0.91 are in, 0.8 and 0.89 are out (0.5 vs 0.9 would not be caught
+# by 0.993 / 0.007).
+HEAD_PROBS = (0.95, 0.8, 0.91, 0.89)
+HEAD_IN_MASK_SD = torch.tensor([True, False, True, False])
+
+
+def force_head(obj, probs=HEAD_PROBS):
+    """Make the (linear) mask head output logit(probs[w]) at every pixel of column w."""
+    with torch.no_grad():
+        obj.mask_head.linear.weight.zero_()
+        bias = torch.tensor([logit(p) for p in probs]).expand(1, H, W).contiguous()
+        obj.mask_head.linear.bias.copy_(bias.flatten())
+    return bias.expand(B, T, 1, H, W)[:, :, 0]                       # (B,T,H,W) logits
 
 
 def test_selective_l2_drops_exactly_head_true_fm_false_pixels():
     batch = make_batch()
     obj = ReconstructionObjective(load_method("sd-approx"), TinyDecoder)
-    # Force the head's output: sigmoid > 0.9 everywhere in the left half, < 0.9 elsewhere.
-    with torch.no_grad():
-        obj.mask_head.linear.weight.zero_()
-        bias = torch.full((1, H, W), -5.0)
-        bias[..., : W // 2] = 5.0
-        obj.mask_head.linear.bias.copy_(bias.flatten())
-    head_true = torch.zeros(B, T, H, W, dtype=torch.bool)
-    head_true[..., : W // 2] = True
-    drop = head_true & ~batch["mask_fm"]
+    logits = force_head(obj)
+    head_true = HEAD_IN_MASK_SD.expand(B, T, H, W)
+    drop = head_true & ~batch["mask_fm"]                              # pixel_SD minus pixel_FM
     assert drop.any() and (~drop).any()
+    # the columns at 0.8 / 0.89 are never dropped, whatever mask_fm says there
+    assert not drop[..., 1].any() and not drop[..., 3].any()
+    assert drop[..., 0].any() and drop[..., 2].any()
 
     pred = torch.zeros(B, T, 3, H, W)
     terms, metrics = obj.losses(torch.zeros(B, T, F), pred, batch)
-    sq = (pred - obj.rgb_target(batch)).square()
-    expected = (sq * (~drop).unsqueeze(2)).sum((-3, -2, -1))
+    expected = summed_sq(pred, by_hand(batch, "mask_fm"), keep=~drop)
     torch.testing.assert_close(terms["image"], expected)
+    # the target is masked by mask_fm: a GT-masked or raw target would give other losses
+    for wrong in (by_hand(batch, "mask"), by_hand(batch)):
+        assert not torch.allclose(terms["image"], summed_sq(pred, wrong, keep=~drop))
     assert metrics["mask/selective_drop_frac"] == pytest.approx(drop.float().mean().item())
-    # BCE of the head against mask_fm, summed over pixels
-    logits = bias.expand(B, T, 1, H, W)[:, :, 0]
-    bce = torch.nn.functional.binary_cross_entropy_with_logits(
-        logits, batch["mask_fm"].float(), reduction="none").sum((-2, -1))
-    torch.testing.assert_close(terms["mask"], bce)
+    # BCE of the head against mask_fm, summed over pixels, written out
+    p = torch.sigmoid(logits.double())
+    y = batch["mask_fm"].double()
+    bce = -(y * p.log() + (1 - y) * (1 - p).log()).sum((-2, -1))
+    torch.testing.assert_close(terms["mask"], bce.float())
     assert MASK_SD_THRESHOLD == 0.9
+
+
+def test_selective_l2_threshold_is_strictly_above_point_nine():
+    """All of mask_fm is False, so every pixel in mask_SD is dropped: the kept pixels show
+    exactly which head probabilities pass the threshold."""
+    batch = make_batch()
+    batch["mask_fm"] = torch.zeros(B, T, H, W, dtype=torch.bool)
+    obj = ReconstructionObjective(load_method("sd-approx"), TinyDecoder)
+    force_head(obj, (0.8, 0.95, 0.5, 0.999))
+    pred = torch.rand(B, T, 3, H, W, generator=torch.Generator().manual_seed(1)) - 0.5
+    terms, metrics = obj.losses(torch.zeros(B, T, F), pred, batch)
+    keep = torch.tensor([True, False, True, False]).expand(B, T, H, W)   # 0.8, 0.5 kept
+    torch.testing.assert_close(terms["image"], summed_sq(pred, by_hand(batch, "mask_fm"), keep))
+    assert metrics["mask/selective_drop_frac"] == pytest.approx(0.5)
 
 
 def test_naive_l2_keeps_every_pixel():
@@ -133,8 +194,11 @@ def test_naive_l2_keeps_every_pixel():
     assert obj.mask_head is None
     pred = torch.zeros(B, T, 3, H, W)
     terms, metrics = obj.losses(torch.zeros(B, T, F), pred, batch)
-    expected = (pred - obj.rgb_target(batch)).square().sum((-3, -2, -1))
+    expected = summed_sq(pred, by_hand(batch, "mask_fm"))
     torch.testing.assert_close(terms["image"], expected)
+    # target masked by mask_fm, not by the GT mask and not the raw image
+    for wrong in (by_hand(batch, "mask"), by_hand(batch)):
+        assert not torch.allclose(terms["image"], summed_sq(pred, wrong))
     assert "mask/selective_drop_frac" not in metrics
     assert {"mask/iou_fm", "mask/precision_fm", "mask/recall_fm",
             "mask/precision_dec", "mask/recall_dec"} <= set(metrics)

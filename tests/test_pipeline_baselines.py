@@ -101,3 +101,33 @@ def test_throwaway_baseline_reaches_the_table(workflow_copy):
     # seeds 0 and 1 return 42 and 43: mean 42.5, SEM 0.5
     assert "| Cartpole Swingup | **42.5 ± 0.5** |" in md
     assert "throwaway" in md.splitlines()[2]
+
+
+def _dry_run(args, env):
+    return subprocess.run([str(SNAKEMAKE), "-n", "-j1", *args], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_learn_check_schedules_the_peer_and_names_its_missing_checkout(tmp_path):
+    """The learn-check profile runs dreamerv3-torch as a baseline: with
+    $SD_PEER_DREAMERV3_TORCH pointing at a checkout its runs are in the DAG with the study's
+    budget; without one the pipeline stops with one line saying what to set."""
+    import os
+
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    env.pop("SD_PEER_DREAMERV3_TORCH", None)
+    args = ["tables", "--config", "profile=learn-check", "-p"]
+    missing = _dry_run(args, env)
+    assert missing.returncode != 0
+    assert "SD_PEER_DREAMERV3_TORCH" in missing.stdout + missing.stderr
+    checkout = tmp_path / "dreamerv3-torch"
+    checkout.mkdir()
+    (checkout / "dreamer.py").write_text("# stand-in\n")
+    env["SD_PEER_DREAMERV3_TORCH"] = str(checkout)
+    ok = _dry_run(args, env)
+    assert ok.returncode == 0, ok.stdout[-2000:] + ok.stderr[-2000:]
+    out = ok.stdout
+    assert out.count("rule baseline_dreamerv3_torch:") == 2           # two seeds
+    assert "peer_dreamerv3_torch.py --repo " + str(checkout) in out
+    assert "--size cpu --steps 80000 --eval-every 8000 --eval-episodes 10 --train-ratio 64" in out
+    assert "--set agent.batch_length=32" in out

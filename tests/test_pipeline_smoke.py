@@ -3,14 +3,14 @@
 - from finished runs (the hand-made logs of tests/data/runs): tables and figures come out
   of Snakemake with the numbers the logs were made with, and `--report` renders them;
 - the smoke profile for real: mask examples, mask fit, training, a baseline, every table
-  and figure kind, the report; under 5 minutes on 2 cores.
+  and figure kind, the report (of the tables after the main job, then `make report`'s);
+  a few minutes on 2 idle cores (the timeout, a guard against hangs only, is
+  SD_TEST_LONG_TIMEOUT: see tests/conftest.py).
 """
 import math
-import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pandas as pd
@@ -19,6 +19,7 @@ import yaml
 
 from analysis import labels
 from analysis.study import load_study
+from test_report import make_report_args
 
 REPO = Path(__file__).resolve().parent.parent
 SNAKEMAKE = Path(sys.executable).parent / "snakemake"
@@ -65,10 +66,13 @@ def test_tables_figures_and_report_from_finished_runs(tmp_path):
 
 
 @pytest.mark.slow
-def test_smoke_profile_end_to_end(tmp_path):
-    start = time.time()
-    snakemake(tmp_path, "-j2", "all", "--config", "profile=smoke", timeout=900)
-    elapsed = time.time() - start
+def test_smoke_profile_end_to_end(tmp_path, long_timeout):
+    # the main job (`make tables`), the report of what it made, then `make report`: what the
+    # tables do not need (the figures), then the report of every table and figure
+    snakemake(tmp_path, "-j2", "tables", "--config", "profile=smoke", timeout=long_timeout)
+    snakemake(tmp_path, "--report", "results/smoke/report-tables.html", "tables",
+              "--config", "profile=smoke")
+    snakemake(tmp_path, *make_report_args("smoke"), timeout=long_timeout)
     study = load_study({"profile": "smoke"})
     results = tmp_path / study.results
     assert study.results == "results/smoke"   # its own root: never mixed with quick's runs
@@ -97,6 +101,9 @@ def test_smoke_profile_end_to_end(tmp_path):
     # finished means finished: nothing left to do, no half-written temp files
     assert "Nothing to be done" in snakemake(tmp_path, "-n", "all", "--config", "profile=smoke")
     assert not [p for p in results.rglob(".*tmp*") if p.is_file()]
-    snakemake(tmp_path, "--report", "results/smoke/report.html", "--config", "profile=smoke")
-    assert (results / "report.html").stat().st_size > 10_000
-    print(f"smoke profile: {elapsed:.0f} s, load average {os.getloadavg()[0]:.1f}")
+    report = (results / "report.html").read_text()
+    assert len(report) > 10_000 and "mask-quality.html" in report
+    assert all(f"{n}.html" in report for n in study.tables)
+    assert all(f"{n}.png" in report for n in study.figures)
+    tables_only = (results / "report-tables.html").read_text()
+    assert "final-dmc.html" in tables_only and "dmc-curves.png" not in tables_only

@@ -1,19 +1,20 @@
 """`sd train` end to end on the real environments (tiny model, fast render, short
 episodes): the run-folder contract, user errors, kill -9 + resume giving the same logs as
-an uninterrupted run (which also shows determinism), and refusing foreign or corrupt
-checkpoints."""
+an uninterrupted run (which also shows determinism, here with a random mask corruption),
+and refusing foreign, corrupt or pickled checkpoints."""
 import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
 
+from sd.agent.train import CKPT_VERSION, KILL_AT_STEP_ENV
 from sd.cli import main
 
 TIMING = {"fps", "ups", "time"}
@@ -38,7 +39,7 @@ def strip_timing(items):
 @pytest.mark.parametrize("override,match", [
     ({"--task": "dmc/nope"}, "unknown task 'dmc/nope'; valid: dmc/cartpole-swingup"),
     ({"--method": "dreamerx"}, "unknown method 'dreamerx'; valid:"),
-    ({"--size": "huge"}, "unknown size 'huge'; valid: m, s, tiny, xs"),
+    ({"--size": "huge"}, "unknown size 'huge'; valid: cpu, m, s, tiny, xs"),
     ({"--set": "agent.bogus=1"}, "unknown config key 'agent.bogus'; valid:"),
 ])
 def test_user_errors_are_one_line(tmp_path, capsys, override, match):
@@ -85,34 +86,33 @@ def test_run_folder_contract_and_noop_rerun(tmp_path, capsys):
     assert (out / "metrics.jsonl").read_bytes() == before
 
 
-def _run_until_checkpoint_then_kill(argv, out, timeout=240):
-    proc = subprocess.Popen([sys.executable, "-m", "sd.cli", *argv], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, env={**os.environ, "OMP_NUM_THREADS": "1"})
-    ckpt = out / "ckpt" / "latest.pt"
-    start = time.time()
-    while time.time() - start < timeout:
-        if ckpt.exists() and len(rows(out / "metrics.jsonl")) >= 3:
-            break
-        if proc.poll() is not None:
-            raise AssertionError(f"run ended before it could be killed: {proc.stderr.read().decode()[-2000:]}")
-        time.sleep(0.2)
-    else:
-        proc.kill()
-        raise AssertionError("no checkpoint appeared")
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    proc.stderr.close()
-    assert not (out / "done").exists()
+def _run_until_killed(argv, out, kill_at, timeout):
+    """Run `sd train` in a subprocess that kills itself (SIGKILL, like kill -9) when its
+    checkpoint due at env step `kill_at` would be written: a known point, no polling race."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", KILL_AT_STEP_ENV: str(kill_at)}
+    proc = subprocess.run([sys.executable, "-m", "sd.cli", *argv], stdout=subprocess.DEVNULL,
+                          stderr=subprocess.PIPE, env=env, timeout=timeout)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.decode()[-2000:]
+    assert (out / "ckpt" / "latest.pt").exists() and not (out / "done").exists()
 
 
 @pytest.mark.slow
-def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys):
-    method = "sd-approx@corrupt-erode1"     # also exercises obs_hook, mask_fm, mask head, IoU
+def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys, long_timeout):
+    # A random corruption: the mask source's generator must be checkpointed, or the resumed
+    # run draws other masks (and other losses) than the uninterrupted one. Also exercises
+    # obs_hook, mask_fm, the mask head and IoU.
+    method = "sd-approx@corrupt-drop0.3+erode1"
     extra = ["--eval-every", "200", "--ckpt-every", "100"]
     ref, crashed = tmp_path / "ref", tmp_path / "crashed"
     steps = 500
     assert main(train_args(ref, steps, method, extra=extra)) == 0
-    _run_until_checkpoint_then_kill(train_args(crashed, steps, method, extra=extra), crashed)
+    # episodes are 100 env steps; checkpoints at 100, 200, 300; killed at 400, after the
+    # metrics and eval rows of step 400 were written: the resume must drop them
+    _run_until_killed(train_args(crashed, steps, method, extra=extra), crashed, 400, long_timeout)
+    ckpt = torch.load(crashed / "ckpt" / "latest.pt", map_location="cpu", weights_only=True)
+    assert ckpt["counters"]["step"] == 300 and ckpt["obs_hook"]["spec"] == "corrupt-drop0.3+erode1"
+    assert [r["step"] for r in rows(crashed / "eval.jsonl")] == [0, 200, 400]
+    assert [r["step"] for r in rows(crashed / "metrics.jsonl")] == [100, 200, 300, 400]
 
     # a different config refuses the checkpoint and names the differing key
     assert main(train_args(crashed, steps, method, extra=extra + ["--set", "agent.units=32"])) == 2
@@ -124,7 +124,8 @@ def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys):
     data = (crashed / "ckpt" / "latest.pt").read_bytes()
     (broken / "ckpt" / "latest.pt").write_bytes(data[: len(data) // 2])
     assert main(train_args(broken, steps, method, extra=extra)) == 2
-    assert "corrupt checkpoint" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()
+    assert "corrupt checkpoint" in err and len(err.splitlines()) == 1
 
     assert main(train_args(crashed, steps, method, extra=extra)) == 0   # resume and finish
     ref_metrics, got_metrics = rows(ref / "metrics.jsonl"), rows(crashed / "metrics.jsonl")
@@ -133,9 +134,54 @@ def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys):
     ref_eval, got_eval = rows(ref / "eval.jsonl"), rows(crashed / "eval.jsonl")
     assert got_eval == ref_eval
     assert all(r["iou_mean"] is not None and len(r["ious"]) == 1 for r in got_eval)
-    assert any("mask/iou_fm" in r for r in got_metrics)
+    # the corruption really is random: the mask model's IoU with GT varies between rows
+    assert len({r["mask/iou_fm"] for r in got_metrics if "mask/iou_fm" in r}) >= 2
+    assert all(r["iou_mean"] < 1 for r in got_eval)
     prov = json.loads((crashed / "provenance.json").read_text())
-    assert len(prov["resumes"]) == 1
+    assert len(prov["resumes"]) == 1 and prov["resumes"][0]["from_step"] == 300
+    # the finished run's model file is plain data too
+    final = torch.load(crashed / "ckpt" / "final.pt", map_location="cpu", weights_only=True)
+    assert final["version"] == CKPT_VERSION and final["modules"]
+
+
+class _RunsCode:
+    """Unpickling this would create `marker`: what a planted checkpoint could do."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_checkpoint_with_a_pickled_object_is_refused(tmp_path, capsys):
+    out, marker = tmp_path / "run", tmp_path / "code-ran"
+    (out / "ckpt").mkdir(parents=True)
+    planted = {"version": CKPT_VERSION, "config": {}, "counters": {}, "payload": _RunsCode(marker)}
+    torch.save(planted, out / "ckpt" / "latest.pt")
+    assert main(train_args(out, 200)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "refusing checkpoint" in err and "pickled Python object (io.open)" in err
+    assert str(out / "ckpt") in err
+    assert not marker.exists()
+    # numpy arrays (what v1 checkpoints held) are pickled objects too: refused, not run
+    torch.save({"version": CKPT_VERSION, "x": np.zeros(3)}, out / "ckpt" / "latest.pt")
+    assert main(train_args(out, 200)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "refusing checkpoint" in err
+
+
+def test_global_rng_state_round_trips_through_a_safe_checkpoint(tmp_path):
+    import random
+
+    from sd.agent.train import global_rng_state, set_global_rng_state
+    state = global_rng_state()
+    torch.save(state, tmp_path / "rng.pt")
+    want = (torch.rand(3), np.random.random(3), random.random())
+    set_global_rng_state(torch.load(tmp_path / "rng.pt", weights_only=True))
+    got = (torch.rand(3), np.random.random(3), random.random())
+    assert torch.equal(got[0], want[0]) and np.array_equal(got[1], want[1]) and got[2] == want[2]
 
 
 def test_bench_agent_smoke(tmp_path, capsys):

@@ -1,4 +1,4 @@
-# The paper's full study (DESIGN.md §2, §7, §8): six distracted DMC tasks at 1M env steps
+# The paper's full study (docs/design.md §2, §7, §8): six distracted DMC tasks at 1M env steps
 # with every method and ablation; six Meta-World tasks, dense and sparse, at 30k / 100k /
 # 1M env steps by difficulty; the cheetah prior-knowledge ablation; and the mask-noise
 # sweep the paper does not have. 4 seeds, model size S, default render quality.

@@ -15,6 +15,8 @@ from sd.method import MethodSpec
 
 # dtypes of replay keys when moved to torch; other keys keep their numpy dtype.
 _FLOAT_KEYS = ("action", "reward")
+# observation keys acting reads (the encoder input of every method)
+_ACT_KEYS = ("image", "mask", "mask_fm")
 
 
 def to_torch(batch: dict, device) -> dict:
@@ -124,20 +126,47 @@ class Agent(nn.Module):
     def act(self, obs: dict, state, is_first: bool, mode: str = "sample", generator=None):
         """obs: one observation (numpy, unbatched). Returns (action (A,) float32 in [-1, 1],
         new state). The state resets itself when is_first."""
+        obs = {k: np.asarray(v)[None] for k, v in obs.items() if k in _ACT_KEYS}
+        actions, state = self.act_batch(obs, state, np.array([is_first]), mode,
+                                        [generator or self.act_gen])
+        return actions[0], state
+
+    @torch.no_grad()
+    def act_batch(self, obs: dict, state, is_first, mode: str = "sample", generators=None):
+        """N environments in lockstep: obs maps keys to stacked (N, ...) numpy arrays,
+        state is (h, z, prev_action) with N rows, is_first (N,) bool. Row n draws its
+        noise (latent sample, then action) from generators[n] (a list of N generators) or,
+        for generators=None, all rows from the acting stream. A row gets the same numbers
+        from its own generator whatever the other rows do, so an episode acted on in a
+        batch gets the actions it gets alone. Returns (actions (N, A) float32, new state)."""
         if self.training:
             self.eval()
         h, z, prev_action = state
-        x = {k: torch.as_tensor(np.asarray(v))[None, None].to(self.device) for k, v in obs.items()
-             if k in ("image", "mask", "mask_fm")}
+        x = {k: torch.as_tensor(np.asarray(v))[:, None].to(self.device) for k, v in obs.items()
+             if k in _ACT_KEYS}
+        n = next(iter(x.values())).shape[0]
+        if generators is None:
+            generators = [self.act_gen]
+        if len(generators) == n:
+            def draw(fn, shape):           # one row per generator: (N, *shape)
+                return torch.stack([fn(shape, generator=g, device=self.device) for g in generators])
+        elif len(generators) == 1:
+            def draw(fn, shape):
+                return fn((n, *shape), generator=generators[0], device=self.device)
+        else:
+            raise ValueError(f"{len(generators)} generators for {n} rows")
         with autocast(self.cfg, self.device):
             embed = self.wm.embed(x)[:, 0].float()
-            first = torch.tensor([is_first], device=self.device)
+            first = torch.as_tensor(np.asarray(is_first, bool), device=self.device)
             h, z = self.wm.rssm.obs_step(h, z, prev_action, embed, first,
-                                         generator or self.act_gen)
+                                         noise=draw(torch.rand, (self.cfg.stoch, 1)))
             dist = self.ac.policy(torch.cat([h, z], -1))
-        action = dist.mode() if mode == "mode" else dist.sample(generator or self.act_gen)
+        if mode == "mode":
+            action = dist.mode()
+        else:
+            action = dist.sample(eps=draw(torch.randn, (self.action_dim,)))
         action = action.clamp(-1.0, 1.0)
-        return action[0].cpu().numpy().astype(np.float32), (h, z, action)
+        return action.cpu().numpy().astype(np.float32), (h, z, action)
 
     # --- checkpoint -----------------------------------------------------------------------
     def full_state(self) -> dict:

@@ -145,7 +145,7 @@ def run_bench(args) -> list[dict]:
     print(f"{'size':>5} {'prec':>5} {'s/update':>9} {'median':>8} {'cpu s':>7} {'wm s':>7} {'ac s':>7} "
           f"{'upd/s':>7} {'TFLOP':>7} {'%peak':>6} {'RSS GiB':>8}", flush=True)
     results = []
-    for size in sizes:
+    for size in sizes if args.updates > 0 else []:     # --updates 0: env/eval figures only
         for precision in precisions:
             cmd = [sys.executable, "-m", "sd.agent.bench", json.dumps({
                 "size": size, "precision": precision, "batch": args.batch, "updates": args.updates,
@@ -170,7 +170,47 @@ def run_bench(args) -> list[dict]:
         print(f"# collection ({args.task}, tiny policy acting, fast render): "
               f"{r['env_steps_per_s']:.1f} env steps/s ({r['agent_steps_per_s']:.1f} agent steps/s)")
         results.append(r)
+    if args.eval_envs:
+        rows = evaluation_speed(args.task, [int(n) for n in args.eval_envs.split(",")],
+                                args.eval_episodes, args.eval_length, args.sizes.split(",")[0],
+                                args.threads)
+        for r in rows:
+            print(f"# evaluation ({args.task}, size {r['size']}, {r['episodes']} episodes x "
+                  f"{r['length']} agent steps, fast render, {r['envs']} env(s) in lockstep): "
+                  f"{r['env_steps_per_s']:.1f} env steps/s (rounds: "
+                  f"{', '.join(f'{v:.1f}' for v in r['rounds'])})")
+        results.extend(rows)
     return results
+
+
+def evaluation_speed(task: str, envs: list[int], episodes: int, length: int, size: str,
+                     threads: int, rounds: int = 2) -> list[dict]:
+    """Env steps/s of `evaluate` with each number of lockstep envs, the settings alternating
+    round by round (this VM's speed drifts); one agent, clean env, fast render."""
+    import torch
+
+    from sd.agent.agent import Agent
+    from sd.agent.config import default_threads, make_config
+    from sd.agent.driver import Driver, evaluate, make_env
+    from sd.method import load_method
+
+    torch.set_num_threads(threads or default_threads())
+    cfg = make_config(size=size, task=task, render_quality="fast", episode_limit=length)
+    spec = load_method("dreamer-star")
+    drivers = [Driver(make_env(cfg, spec, "test", 0), None, length) for _ in range(max(envs))]
+    agent = Agent(cfg.agent, spec, drivers[0].env.action_space.shape[0])
+    seeds = list(range(episodes))
+    evaluate(agent, drivers[:1], 1, seeds, "sample")                  # warm-up
+    speed = {n: [] for n in envs}
+    for _ in range(rounds):
+        for n in envs:
+            start = time.perf_counter()
+            evaluate(agent, drivers[:n], episodes, seeds, "sample")
+            speed[n].append(episodes * length * cfg.action_repeat / (time.perf_counter() - start))
+    for d in drivers:
+        d.env.close()
+    return [{"task": task, "size": size, "envs": n, "episodes": episodes, "length": length,
+             "env_steps_per_s": statistics.median(v), "rounds": v} for n, v in speed.items()]
 
 
 def _one(spec: dict) -> dict:

@@ -5,22 +5,31 @@ import json
 
 
 def register(sub, bench) -> None:
+    from sd.agent.config import CHOICES, SIZES, RunConfig
+    from sd.cli import methods_help, tasks_help
+
+    run = RunConfig()   # the defaults a flag left out keeps
+    sizes = " | ".join(f"{s} (paper)" if s == "s" else s for s in SIZES)
     p = sub.add_parser("train", help="train one agent (DreamerV3 base; any method of configs/methods.yaml)")
-    p.add_argument("--task", required=True, help="a task of sd.envs.TASKS, e.g. dmc/cartpole-swingup")
-    p.add_argument("--method", default="dreamer", help="method name, e.g. dreamer, dreamer-star, sd-gt, sd-approx@segformer-5")
+    p.add_argument("--task", required=True, help=tasks_help())
+    p.add_argument("--method", default="dreamer", help="default %(default)s; " + methods_help())
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, required=True, help="env steps (frames) to train for")
     p.add_argument("--out", required=True, help="run folder (resumed if it holds a checkpoint)")
-    p.add_argument("--size", default=None, help="model size preset: tiny, xs, s (paper), m")
-    p.add_argument("--device", default=None, help="cpu | cuda")
+    p.add_argument("--size", default=None, help=f"model size preset: {sizes} (default: {run.size})")
+    p.add_argument("--device", default=None,
+                   help=" | ".join(CHOICES["device"]) + f" (default: {run.device})")
     p.add_argument("--eval-every", type=int, default=None, help="env steps between evaluations")
     p.add_argument("--eval-episodes", type=int, default=None)
     p.add_argument("--train-ratio", type=float, default=None, help="replayed steps per agent step (512)")
-    p.add_argument("--render-quality", default=None, help="default | fast")
+    p.add_argument("--render-quality", default=None,
+                   help=" | ".join(CHOICES["render_quality"]) + f" (default: {run.render_quality})")
     p.add_argument("--prefill", type=int, default=None, help="env steps of random actions first")
     p.add_argument("--log-every", type=int, default=None, help="env steps between metrics rows")
     p.add_argument("--ckpt-every", type=int, default=None, help="env steps between checkpoints")
-    p.add_argument("--precision", default=None, help="fp32 | bf16 (autocast)")
+    p.add_argument("--precision", default=None,
+                   help=" | ".join(CHOICES["agent.precision"])
+                   + f" (bf16: autocast; default: {run.agent.precision})")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (0 = all)")
     p.add_argument("--mask-model", default=None, help="folder of a fitted mask model (sd-approx and friends)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
@@ -30,19 +39,27 @@ def register(sub, bench) -> None:
     p.set_defaults(func=_train)
 
     b = bench.add_parser("agent", help="seconds per update for size presets (world model + actor-critic)")
-    b.add_argument("--sizes", default="tiny,xs,s", help="comma-separated presets")
+    b.add_argument("--sizes", default="tiny,xs,s",
+                   help=f"comma-separated presets of {', '.join(SIZES)} (default: tiny,xs,s)")
     b.add_argument("--batch", default="16x64", help="BxT, e.g. 16x64")
-    b.add_argument("--updates", type=int, default=5, help="timed updates per size (after warm-up)")
+    b.add_argument("--updates", type=int, default=5,
+                   help="timed updates per size (after warm-up); 0 = no update timing")
     b.add_argument("--warmup", type=int, default=2)
-    b.add_argument("--precision", default="fp32", help="fp32 | bf16 | both")
+    b.add_argument("--precision", default="fp32",
+                   help=" | ".join((*CHOICES["agent.precision"], "both")) + " (default: fp32)")
     b.add_argument("--threads", type=int, default=0)
-    b.add_argument("--device", default="cpu")
+    b.add_argument("--device", default="cpu", help=" | ".join(CHOICES["device"]) + " (default: cpu)")
     b.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
     b.add_argument("--kernel-floor", action="store_true",
                    help="also time every matmul/conv of one update alone and sum them")
     b.add_argument("--env-steps", type=int, default=0,
                    help="also time N env steps of the training loop (tiny model) on --task")
-    b.add_argument("--task", default="dmc/cartpole-swingup")
+    b.add_argument("--task", default="dmc/cartpole-swingup",
+                   help="task of --env-steps (default: dmc/cartpole-swingup): " + tasks_help())
+    b.add_argument("--eval-envs", default=None, metavar="N,N",
+                   help="also time evaluation on --task with each number of lockstep envs, e.g. 1,5")
+    b.add_argument("--eval-episodes", type=int, default=5, help="episodes per timed evaluation (5)")
+    b.add_argument("--eval-length", type=int, default=250, help="agent steps per timed episode (250)")
     b.add_argument("--json", default=None, help="write the results to this JSON file")
     b.set_defaults(func=_bench)
 

@@ -87,9 +87,12 @@ class AgentConfig:
 
 
 # Size presets (DreamerV3 v1 table: XS 256/24/256/1, S 512/32/512/2, M 1024/48/640/3).
-# `tiny` is for tests only: it learns, but is far too small for control.
+# `tiny` is for tests only: it learns, but is far too small for control. `cpu` is the CPU
+# studies' preset (profile learn-check): XS's recurrent width with 16x16 latents and the
+# thinnest CNN, so that a 2-core machine affords thousands of updates (BENCHMARKS.md).
 SIZES: dict[str, dict] = {
     "tiny": dict(deter=64, stoch=8, classes=8, units=64, layers=1, cnn_depth=8),
+    "cpu": dict(deter=256, stoch=16, classes=16, units=256, layers=1, cnn_depth=8),
     "xs": dict(deter=256, stoch=32, classes=32, units=256, layers=1, cnn_depth=24),
     "s": dict(deter=512, stoch=32, classes=32, units=512, layers=2, cnn_depth=32),
     "m": dict(deter=1024, stoch=32, classes=32, units=640, layers=3, cnn_depth=48),
@@ -112,6 +115,8 @@ class RunConfig:
     replay_chunk: int = 1024  # transitions per replay file on disk
     eval_every: int = 10_000  # env steps between evaluations (at episode ends; also at 0)
     eval_episodes: int = 10
+    eval_envs: int = 0        # test envs stepped in lockstep (one batched policy call per
+                              # step); 0 = min(5, eval_episodes). Results do not depend on it
     eval_policy: str = "sample"  # sample (DreamerV3 v1) | mode
     log_every: int = 1_000    # env steps between metrics rows
     ckpt_every: int = 10_000  # env steps between checkpoints (written at episode ends)
@@ -124,7 +129,7 @@ class RunConfig:
 
 
 # Run fields that may change between a checkpoint and its resume (they change no result).
-RESUMABLE_CHANGES = {"steps", "device", "threads", "progress", "out", "ckpt_every"}
+RESUMABLE_CHANGES = {"steps", "device", "threads", "progress", "out", "ckpt_every", "eval_envs"}
 CHOICES = {"device": ("cpu", "cuda"), "eval_policy": ("sample", "mode"),
            "render_quality": ("default", "fast"), "agent.precision": ("fp32", "bf16")}
 

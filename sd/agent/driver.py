@@ -7,11 +7,14 @@ what makes resuming from a checkpoint (taken at episode ends) exact.
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from sd.method import MethodSpec, frame_iou
+
+if TYPE_CHECKING:
+    import torch
 
 ObsHook = Callable[[dict], dict]
 
@@ -38,21 +41,38 @@ def make_env(run, spec: MethodSpec, split: str, seed: int):
 class Driver:
     """Steps one env; obs pass through obs_hook; episodes may be cut at `limit` steps."""
 
-    def __init__(self, env, obs_hook: ObsHook | None = None, limit: int = 0):
+    def __init__(self, env, obs_hook: ObsHook | None = None, limit: int = 0,
+                 episode_hook_state: bool = False):
+        """episode_hook_state (evaluation drivers): a stateful hook (a random mask
+        corruption) runs each episode from its own state, `obs_hook.episode_state(seed)`,
+        swapped in around every call, so the episode's masks depend on its seed alone and the
+        hook's own (training) stream is left as it was."""
         self.env, self.obs_hook, self.limit = env, obs_hook, int(limit)
+        self.episode_hook_state = episode_hook_state and hasattr(obs_hook, "episode_state")
+        self._hook_state: dict | None = None
         self.episode_return = 0.0
         self.episode_length = 0
         self.ious: list[float] = []
 
     def _hook(self, obs: dict) -> dict:
         obs = dict(obs)
-        if self.obs_hook is not None:
+        if self.obs_hook is not None and self._hook_state is not None:
+            shared = self.obs_hook.state_dict()
+            self.obs_hook.load_state_dict(self._hook_state)
+            try:
+                obs = self.obs_hook(obs)
+                self._hook_state = self.obs_hook.state_dict()
+            finally:
+                self.obs_hook.load_state_dict(shared)
+        elif self.obs_hook is not None:
             obs = self.obs_hook(obs)
         if "mask" in obs and "mask_fm" in obs:
             self.ious.append(float(frame_iou(np.asarray(obs["mask_fm"]), np.asarray(obs["mask"]))))
         return obs
 
     def reset(self, seed: int) -> dict:
+        if self.episode_hook_state:
+            self._hook_state = self.obs_hook.episode_state(seed)
         obs, _ = self.env.reset(seed=seed)
         self.episode_return, self.episode_length, self.ious = 0.0, 0, []
         return self._hook(obs)
@@ -71,19 +91,68 @@ class Driver:
         return float(np.mean(self.ious)) if self.ious else None
 
 
-def evaluate(agent, driver: Driver, episodes: int, seeds: list[int], mode: str, generator) -> dict:
-    """Run `episodes` full episodes with the agent's policy; no learning, no replay."""
-    returns, lengths, ious = [], [], []
-    for e in range(episodes):
-        obs = driver.reset(seeds[e])
-        state, first, done = agent.initial_state(), True, False
-        while not done:
-            action, state = agent.act(obs, state, first, mode, generator)
-            first = False
-            obs, _, done, _ = driver.step(action)
-        returns.append(driver.episode_return)
-        lengths.append(driver.episode_length)
-        ious.append(driver.iou)
+def episode_generator(seed: int, device="cpu") -> "torch.Generator":
+    """The acting noise of one evaluation episode: its own stream, from its own seed."""
+    import torch
+
+    return torch.Generator(device).manual_seed(episode_seed(seed, "eval", 1_000_001))
+
+
+def evaluate(agent, drivers, episodes: int, seeds: list[int], mode: str, generator=None,
+             progress: Callable[[list[float]], None] | None = None) -> dict:
+    """Run `episodes` full episodes with the agent's policy; no learning, no replay.
+
+    `drivers` (one Driver or a list) step in lockstep: each step makes one batched policy
+    call for every driver whose episode is running, and a driver that finishes takes the
+    next episode. Episode e is reset from seeds[e] and draws its acting noise from its own
+    generator (`episode_generator`, offset by one number drawn from `generator` if given),
+    so its return does not depend on how many drivers share the work or in which order
+    episodes finish: one driver and ten give the same per-episode results.
+    `progress(returns_so_far)` is called after every finished episode."""
+    drivers = list(drivers) if isinstance(drivers, (list, tuple)) else [drivers]
+    offset = 0
+    if generator is not None:
+        import torch
+        offset = int(torch.randint(0, 2**31 - 1, (1,), generator=generator))
+    returns, lengths, ious = [None] * episodes, [None] * episodes, [None] * episodes
+    running: dict[int, dict] = {}                  # driver index -> episode bookkeeping
+    pending = iter(range(episodes))
+    finished: list[float] = []
+
+    def start(slot: int) -> None:
+        e = next(pending, None)
+        if e is None:
+            return
+        obs = drivers[slot].reset(seeds[e])
+        running[slot] = {"episode": e, "obs": obs, "first": True,
+                         "gen": episode_generator(seeds[e] + offset, agent.device)}
+
+    for slot in range(min(len(drivers), episodes)):
+        start(slot)
+    state = None
+    while running:
+        slots = sorted(running)
+        rows = [running[s] for s in slots]
+        obs = {k: np.stack([r["obs"][k] for r in rows]) for k in rows[0]["obs"]
+               if k in ("image", "mask", "mask_fm")}
+        state = _rows_state(agent, state, slots)
+        actions, new_state = agent.act_batch(obs, state["tensors"], np.array([r["first"] for r in rows]),
+                                             mode, [r["gen"] for r in rows])
+        state = {"slots": slots, "tensors": new_state}
+        for i, slot in enumerate(slots):
+            row = running[slot]
+            row["obs"], _, done, _ = drivers[slot].step(actions[i])
+            row["first"] = False
+            if done:
+                e = row["episode"]
+                returns[e] = drivers[slot].episode_return
+                lengths[e] = drivers[slot].episode_length
+                ious[e] = drivers[slot].iou
+                finished.append(returns[e])
+                del running[slot]
+                if progress is not None:
+                    progress(list(finished))
+                start(slot)
     have_iou = all(v is not None for v in ious)
     return {
         "return_mean": float(np.mean(returns)), "returns": returns,
@@ -91,3 +160,18 @@ def evaluate(agent, driver: Driver, episodes: int, seeds: list[int], mode: str, 
         "iou_mean": float(np.mean(ious)) if have_iou else None,
         "ious": ious if have_iou else None,
     }
+
+
+def _rows_state(agent, state, slots: list[int]) -> dict:
+    """The recurrent state rows of `slots` (in order): rows of drivers that went on keep
+    theirs; a driver that started a new episode gets a fresh row (its is_first resets it)."""
+    import torch
+
+    fresh = agent.initial_state()
+    if state is None:
+        return {"slots": slots, "tensors": tuple(t.expand(len(slots), -1).clone() for t in fresh)}
+    where = {s: i for i, s in enumerate(state["slots"])}
+    tensors = []
+    for old, init in zip(state["tensors"], fresh):
+        tensors.append(torch.cat([old[where[s]][None] if s in where else init for s in slots]))
+    return {"slots": slots, "tensors": tuple(tensors)}

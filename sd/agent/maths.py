@@ -83,10 +83,12 @@ def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:
     return torch.log(probs)
 
 
-def sample_onehot(logits: torch.Tensor, generator=None) -> torch.Tensor:
-    """Straight-through one-hot sample of (..., S, C) normalised logits."""
+def sample_onehot(logits: torch.Tensor, generator=None, u: torch.Tensor | None = None) -> torch.Tensor:
+    """Straight-through one-hot sample of (..., S, C) normalised logits. `u` (..., S, 1):
+    uniform noise drawn by the caller (e.g. one generator per row), else drawn here."""
     probs = logits.exp()
-    u = torch.rand(probs.shape[:-1] + (1,), generator=generator, device=probs.device)
+    if u is None:
+        u = torch.rand(probs.shape[:-1] + (1,), generator=generator, device=probs.device)
     index = (probs.cumsum(-1) < u).sum(-1).clamp_(max=probs.shape[-1] - 1)
     sample = F.one_hot(index, probs.shape[-1]).to(probs.dtype)
     return sample + probs - probs.detach()
@@ -125,8 +127,10 @@ class BoundedNormal:
         self.mean = torch.tanh(mean_raw.float())
         self.std = (maxstd - minstd) * torch.sigmoid(std_raw.float() + 2.0) + minstd
 
-    def sample(self, generator=None) -> torch.Tensor:
-        eps = torch.randn(self.mean.shape, generator=generator, device=self.mean.device)
+    def sample(self, generator=None, eps: torch.Tensor | None = None) -> torch.Tensor:
+        """`eps`: standard normal noise of the mean's shape drawn by the caller, else here."""
+        if eps is None:
+            eps = torch.randn(self.mean.shape, generator=generator, device=self.mean.device)
         return self.mean + self.std * eps
 
     def mode(self) -> torch.Tensor:

@@ -16,6 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from sd.atomic import atomic_write
 
@@ -104,7 +105,9 @@ class Replay:
     # --- checkpoint -----------------------------------------------------------------------
     def state_dict(self) -> dict:
         index, offset = divmod(self.count, self.chunk)
-        partial = {k: v[:offset].copy() for k, v in self.chunks.get(index, {}).items()}
+        # tensors, not numpy arrays: checkpoints are read back with torch.load(weights_only=True)
+        partial = {k: torch.from_numpy(v[:offset].copy())
+                   for k, v in self.chunks.get(index, {}).items()}
         return {"count": self.count, "chunk": self.chunk, "capacity": self.capacity,
                 "partial": partial, "rng": self.rng.bit_generator.state}
 
@@ -119,12 +122,13 @@ class Replay:
         first = max(0, (self.count - self.capacity) // self.chunk)
         for index in range(first, full):
             path = self.directory / f"{index:06d}.npz"
-            with np.load(path) as data:
+            with np.load(path, allow_pickle=False) as data:
                 self.chunks[index] = {k: data[k] for k in data.files}
-        if state["partial"] and any(len(v) for v in state["partial"].values()):
-            arrays = {k: np.empty((self.chunk, *v.shape[1:]), v.dtype)
-                      for k, v in state["partial"].items()}
-            for k, v in state["partial"].items():
+        partial = {k: v.numpy() if isinstance(v, torch.Tensor) else np.asarray(v)
+                   for k, v in (state["partial"] or {}).items()}
+        if partial and any(len(v) for v in partial.values()):
+            arrays = {k: np.empty((self.chunk, *v.shape[1:]), v.dtype) for k, v in partial.items()}
+            for k, v in partial.items():
                 arrays[k][:len(v)] = v
             self.chunks[full] = arrays
         if self.directory:                                        # stale files past the checkpoint

@@ -87,8 +87,9 @@ class RSSM(nn.Module):
         z = sample_onehot(logits, generator).flatten(-2)
         return h, z, logits
 
-    def obs_step(self, h, z, prev_action, embed, is_first, generator=None):
-        """One filtering step for acting: (N, ...) tensors; is_first (N,) bool."""
+    def obs_step(self, h, z, prev_action, embed, is_first, generator=None, noise=None):
+        """One filtering step for acting: (N, ...) tensors; is_first (N,) bool; `noise`
+        (N, S, 1) uniform noise for the latent sample (else drawn from `generator`)."""
         if is_first.any():
             h0, z0 = self.initial(h.shape[0])
             keep = (~is_first).unsqueeze(-1).to(h.dtype)
@@ -99,7 +100,7 @@ class RSSM(nn.Module):
         h = self._gru(h, x)
         x = F.silu(self.obs_out_norm(self.obs_out_h(h) + self.obs_out_e(embed)))
         logits = self._logits(self.obs_stats, x)
-        z = sample_onehot(logits, generator).flatten(-2)
+        z = sample_onehot(logits, generator, noise).flatten(-2)
         return h, z
 
     # --- sequences ------------------------------------------------------------------------

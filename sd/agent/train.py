@@ -15,7 +15,12 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import pickle
+import random
+import re
 import shutil
+import signal
 import time
 from dataclasses import dataclass, asdict
 from pathlib import Path
@@ -35,7 +40,14 @@ from sd.errors import UserError, unknown
 from sd.method import MethodSpec, load_method
 from sd.viz import grid, save_png
 
-CKPT_VERSION = 1
+# 2: tensors and plain data only (read back with weights_only=True), global RNG states
+CKPT_VERSION = 2
+# Test hook: a run whose environment sets this kills itself (SIGKILL, as `kill -9` would)
+# when the checkpoint due at or after this env step would be written, so a kill/resume test
+# stops the run at a known point instead of racing it.
+KILL_AT_STEP_ENV = "SD_TEST_KILL_AT_STEP"
+# test envs evaluated in lockstep when RunConfig.eval_envs is 0 (BENCHMARKS.md)
+DEFAULT_EVAL_ENVS = 5
 
 
 @dataclass
@@ -91,14 +103,50 @@ def dump_qualitative(agent: Agent, replay: Replay, path: Path, step: int, frames
 
 
 def load_checkpoint(path: Path) -> dict:
+    """Read a resume checkpoint: tensors and plain data only (weights_only=True), so a file
+    planted in a shared results folder cannot run code; anything else is a one-line error."""
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = torch.load(path, map_location="cpu", weights_only=True)
         if not isinstance(state, dict) or state.get("version") != CKPT_VERSION:
-            raise ValueError("unknown checkpoint format")
+            raise ValueError("unknown checkpoint format"
+                             + (f" (version {state.get('version')!r}, expected {CKPT_VERSION})"
+                                if isinstance(state, dict) else ""))
         return state
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"GLOBAL ([\w.]+)", str(exc))
+        what = f" ({found.group(1)})" if found else ""
+        raise UserError(f"refusing checkpoint {path}: it holds a pickled Python object{what}, "
+                        f"not only tensors and plain data, and loading it could run code; "
+                        f"delete {path.parent} to start the run over") from None
     except Exception as exc:  # noqa: BLE001 (any failure to read means corrupt)
-        raise UserError(f"corrupt checkpoint {path} ({type(exc).__name__}: {exc}); "
-                        f"delete {path.parent} to start the run over".replace("\n", " ")) from None
+        detail = " ".join(str(exc).split())[:300]
+        raise UserError(f"corrupt checkpoint {path} ({type(exc).__name__}: {detail}); "
+                        f"delete {path.parent} to start the run over") from None
+
+
+def global_rng_state() -> dict:
+    """The process-wide random generators (torch CPU and CUDA, numpy's global, Python's
+    `random`) as tensors and plain data. The training loop draws from explicit generators,
+    but whatever draws from these (a library, a baseline) then resumes exactly too."""
+    np_state = np.random.get_state(legacy=False)
+    return {
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
+        "numpy": {**np_state, "state": {"key": np_state["state"]["key"].tolist(),
+                                        "pos": int(np_state["state"]["pos"])}},
+        "python": random.getstate(),
+    }
+
+
+def set_global_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    if state["cuda"] and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    np_state = state["numpy"]
+    np.random.set_state({**np_state, "state": {
+        "key": np.asarray(np_state["state"]["key"], np.uint32), "pos": np_state["state"]["pos"]}})
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
 
 
 def setup_torch(cfg: RunConfig) -> int:
@@ -138,7 +186,7 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
     obs_hook = obs_hook_factory(cfg, spec) if obs_hook_factory else None
     train_env = make_env(cfg, spec, "train", cfg.seed)
     driver = Driver(train_env, obs_hook, cfg.episode_limit)
-    eval_driver = None
+    eval_drivers: list[Driver] = []
     action_dim = int(train_env.action_space.shape[0])
     agent = Agent(cfg.agent, spec, action_dim, cfg.device, cfg.seed)
     replay = Replay(cfg.replay_capacity, cfg.replay_chunk, ckpt_dir / "replay", cfg.seed)
@@ -155,8 +203,14 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
         averager.load_state_dict(ckpt["averager"])
         ep_stats.load_state_dict(ckpt["ep_stats"])
         c = Counters(**ckpt["counters"])
-        if ckpt.get("obs_hook") is not None and hasattr(obs_hook, "load_state_dict"):
-            obs_hook.load_state_dict(ckpt["obs_hook"])
+        # a random mask source (corrupt-drop*, flicker*) draws on from where it was
+        hook_state = ckpt.get("obs_hook")
+        if hook_state is not None or hasattr(obs_hook, "load_state_dict"):
+            if hook_state is None or not hasattr(obs_hook, "load_state_dict"):
+                raise UserError(f"checkpoint {ckpt_path} does not match this run's mask source; "
+                                f"delete {out} to start the run over")
+            obs_hook.load_state_dict(hook_state)
+        set_global_rng_state(ckpt["global_rng"])
     else:
         c.next_log = cfg.log_every
 
@@ -181,13 +235,17 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
     bar = _progress(cfg, c.step)
 
     def run_eval():
-        nonlocal eval_driver
-        if eval_driver is None:
-            eval_env = make_env(cfg, spec, "test", cfg.seed + 10_000)
-            eval_driver = Driver(eval_env, obs_hook, cfg.episode_limit)
+        # cfg.eval_envs test envs step in lockstep (one batched policy call per step);
+        # each episode's result is the same for any number of them (driver.evaluate)
+        if not eval_drivers:
+            for _ in range(min(cfg.eval_envs or DEFAULT_EVAL_ENVS, cfg.eval_episodes)):
+                eval_drivers.append(Driver(make_env(cfg, spec, "test", cfg.seed + 10_000),
+                                           obs_hook, cfg.episode_limit, episode_hook_state=True))
         seeds = [episode_seed(cfg.seed, "eval", c.evals, e) for e in range(cfg.eval_episodes)]
         gen = torch.Generator(agent.device).manual_seed(episode_seed(cfg.seed, "eval", c.evals, 1_000_000))
-        result = evaluate(agent, eval_driver, cfg.eval_episodes, seeds, cfg.eval_policy, gen)
+        with _eval_progress(cfg, c.step, bar) as progress:
+            result = evaluate(agent, eval_drivers, cfg.eval_episodes, seeds, cfg.eval_policy, gen,
+                              progress)
         log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
         if len(replay) >= 2:
             dump_qualitative(agent, replay, out / "qual" / f"step{c.step:08d}.png", c.step)
@@ -208,14 +266,20 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
             bar.set_postfix(fps=f"{row['fps']:.1f}", ups=f"{row['ups']:.2f}", refresh=False)
 
     def save_checkpoint():
+        kill_at = os.environ.get(KILL_AT_STEP_ENV)
+        if kill_at and c.step >= int(kill_at):
+            os.kill(os.getpid(), signal.SIGKILL)          # test hook, see KILL_AT_STEP_ENV
         ckpt_dir.mkdir(parents=True, exist_ok=True)
+        # Every random state that shapes the rest of the run: the agent's generators (in
+        # full_state), replay sampling, prefill actions, the mask source (e.g. a random
+        # corruption), the process-wide generators. Env episodes (simulator and video
+        # choice) are reseeded from their index at every reset, so they need none.
         state = {"version": CKPT_VERSION, "config": to_dict(cfg), "counters": asdict(c),
                  "agent": agent.full_state(), "replay": replay.state_dict(),
                  "np_rng": np_rng.bit_generator.state, "averager": averager.state_dict(),
                  "ep_stats": ep_stats.state_dict(),
-                 # a stateful hook (e.g. a random mask corruption) resumes exactly if it
-                 # offers state_dict/load_state_dict
                  "obs_hook": obs_hook.state_dict() if hasattr(obs_hook, "state_dict") else None,
+                 "global_rng": global_rng_state(),
                  "log_offsets": log.offsets()}
         state["counters"]["wall"] = c.wall + time.time() - start_time
         atomic_write(ckpt_path, lambda f: torch.save(state, f))
@@ -272,8 +336,8 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
             bar.close()
         log.close()
         train_env.close()
-        if eval_driver is not None:
-            eval_driver.env.close()
+        for d in eval_drivers:
+            d.env.close()
     return summary
 
 
@@ -303,6 +367,42 @@ def _progress(cfg: RunConfig, initial: int):
     tty = sys.stderr.isatty()
     return tqdm(total=cfg.steps, initial=initial, unit="step", dynamic_ncols=True,
                 mininterval=1.0 if tty else 60.0, desc=f"{cfg.method} {cfg.task} s{cfg.seed}")
+
+
+class _eval_progress:
+    """While an evaluation runs: a second bar (episodes done / total, returns so far) under
+    the training bar; afterwards the training bar's clock skips the evaluation, so its rate
+    and ETA count training steps only."""
+
+    def __init__(self, cfg: RunConfig, step: int, train_bar):
+        self.cfg, self.step, self.train_bar, self.bar = cfg, step, train_bar, None
+
+    def __enter__(self):
+        self.t0 = time.time()
+        if self.cfg.progress:
+            import sys
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.cfg.eval_episodes, unit="episode", leave=False,
+                            position=1 if self.train_bar is not None else 0, dynamic_ncols=True,
+                            mininterval=1.0 if sys.stderr.isatty() else 60.0,
+                            desc=f"eval at step {self.step:,}")
+        return self.update
+
+    def update(self, returns: list[float]) -> None:
+        if self.bar is not None:
+            self.bar.update(len(returns) - self.bar.n)
+            self.bar.set_postfix(mean=f"{sum(returns) / len(returns):.1f}",
+                                 last=f"{returns[-1]:.1f}", refresh=False)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        if self.train_bar is not None:    # move its clock past the evaluation
+            spent = time.time() - self.t0
+            self.train_bar.start_t += spent
+            self.train_bar.last_print_t += spent
+        return False
 
 
 def _check_finished_run(out: Path, cfg: RunConfig) -> None:

@@ -38,24 +38,31 @@ def _bench(args) -> int:
 
 
 def register(sub, bench) -> None:
+    from sd.cli import relevance_help, tasks_help
+    from sd.envs.distraction import COMPOSITORS
+    from sd.envs.videos import SPLITS
+
     envs = sub.add_parser("envs", help="environments: list tasks, preview observations")
     envs_sub = envs.add_subparsers(dest="envs_command", metavar="WHAT")
     envs.set_defaults(func=lambda args: envs.print_help())
 
-    p = envs_sub.add_parser("list", help="print the valid task names")
+    p = envs_sub.add_parser("list", help="print the valid task names with their suite, reward "
+                                         "and relevance variants (see also `sd list tasks`)")
     p.set_defaults(func=_list)
 
     p = envs_sub.add_parser("preview", help="write a PNG grid: clean, distracted, GT mask, "
                                             "masked target, parts for a few random steps")
-    p.add_argument("--task", required=True, help="task name (see `sd envs list`)")
+    p.add_argument("--task", required=True, help=tasks_help())
     p.add_argument("--out", required=True, help="output .png path")
     p.add_argument("--steps", type=int, default=4, help="rows (5 agent steps apart)")
     p.add_argument("--scale", type=int, default=3, help="pixel upscaling of each tile")
-    p.add_argument("--split", default="train", help="video split: train | test")
-    p.add_argument("--quality", default="default", help="render quality: default | fast")
-    p.add_argument("--relevance", default="default", help="relevant-set variant")
+    p.add_argument("--split", default="train", help=f"video split: {' | '.join(SPLITS)} (default: train)")
+    p.add_argument("--quality", default="default",
+                   help="render quality: default (stock look) | fast (shadows and reflections off)")
+    p.add_argument("--relevance", default="default", help=relevance_help())
     p.add_argument("--videos", default=None, help="folder of video files (default: builtin)")
-    p.add_argument("--compositor", default="segmentation", help="segmentation | colorkey")
+    p.add_argument("--compositor", default="segmentation",
+                   help=f"{' | '.join(COMPOSITORS)} (default: segmentation)")
     _env_options(p)
     p.set_defaults(func=_preview)
 
@@ -63,8 +70,9 @@ def register(sub, bench) -> None:
                                      "distracted+mask at both render qualities, and the "
                                      "ratio to bare mj_step + render")
     b.add_argument("--tasks", nargs="+", default=None,
-                   help="task names (default: the 12 base tasks, no -sparse variants)")
-    b.add_argument("--qualities", nargs="+", default=["default", "fast"])
+                   help="task names (default: the 12 base tasks, no -sparse variants): " + tasks_help())
+    b.add_argument("--qualities", nargs="+", default=["default", "fast"],
+                   help="render qualities: default | fast (default: both)")
     b.add_argument("--modes", nargs="+", default=list(MODES), help=" | ".join(MODES))
     b.add_argument("--steps", type=int, default=40, help="timed agent steps per setting")
     b.add_argument("--videos", default=None, help="folder of video files (default: builtin)")

@@ -66,7 +66,7 @@ def clip_frames(clip: Clip, size: int) -> np.ndarray:
     frames = None
     if path is not None and path.exists():
         try:
-            frames = np.load(path, mmap_mode="r")
+            frames = np.load(path, mmap_mode="r", allow_pickle=False)
         except (ValueError, OSError):             # a truncated or foreign file: redo it
             frames = None
         if frames is not None and not _valid(frames, size):

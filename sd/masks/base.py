@@ -17,8 +17,6 @@ from __future__ import annotations
 import importlib
 import json
 import os
-import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -26,6 +24,8 @@ import numpy as np
 
 from sd.errors import UserError, unknown
 from sd.atomic import atomic_write_bytes, atomic_write_json  # noqa: F401 (re-exported)
+from sd.masks.specs import (_SPEC_FORMS, FITTED_KINDS, KINDS, MaskSpec,  # noqa: F401 (re-exported)
+                            parse_spec)
 
 MODEL_FILE = "model.json"
 
@@ -35,38 +35,7 @@ _KINDS = {
     "persam": ("sd.masks.persam", "PerSamMaskModel"),
     "corrupt": ("sd.masks.corrupted", "CorruptedGT"),
 }
-FITTED_KINDS = ("segformer", "persam")
-_SPEC_FORMS = ("segformer-N", "persam-1", "corrupt-drop0.3", "corrupt-erode1",
-               "corrupt-dilate2", "corrupt-flicker0.2", "corrupt-drop0.2+erode1")
-
-
-@dataclass(frozen=True)
-class MaskSpec:
-    """A parsed spec string."""
-    text: str                       # the spec as written, e.g. "segformer-5"
-    kind: str                       # segformer | persam | corrupt
-    n_examples: int | None = None   # segformer-N / persam-1: examples the model is fitted on
-    corruptions: tuple = ()         # corrupt-*: ((op, value), ...) in the order written
-
-
-def parse_spec(text: str) -> MaskSpec:
-    """`segformer-5` / `persam-1` / `corrupt-drop0.2+erode1` -> MaskSpec; UserError otherwise."""
-    text = str(text).strip()
-    kind, _, rest = text.partition("-")
-    if kind not in _KINDS:
-        raise UserError(f"unknown mask model {text!r}; valid forms: {', '.join(_SPEC_FORMS)}")
-    if kind == "corrupt":
-        from sd.masks.corrupted import parse_corruptions
-        return MaskSpec(text=text, kind=kind, corruptions=parse_corruptions(rest, text))
-    if not re.fullmatch(r"[1-9][0-9]*", rest):
-        raise UserError(f"mask model {text!r}: expected {kind}-N with N the number of "
-                        f"examples (a positive integer), e.g. {kind}-{1 if kind == 'persam' else 5}")
-    n = int(rest)
-    if kind == "persam" and n != 1:
-        raise UserError(f"mask model {text!r}: PerSAM is one-shot; the only valid form is persam-1")
-    return MaskSpec(text=text, kind=kind, n_examples=n)
-
-
+assert tuple(_KINDS) == KINDS
 class MaskModel:
     """Common interface of mask sources.
 
@@ -93,6 +62,22 @@ class MaskModel:
     @classmethod
     def load(cls, directory) -> "MaskModel":
         raise NotImplementedError
+
+    def state_dict(self) -> dict:
+        """What changes while predicting (a random source's generator), as plain data that a
+        training checkpoint saves so that a resumed run draws the same masks. {} if none."""
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state:
+            raise ValueError(f"{self.spec or type(self).__name__} keeps no state; got {sorted(state)}")
+
+    def episode_state(self, seed: int) -> dict:
+        """The state an evaluation episode starts from (a random source seeded from the
+        episode's seed; {} if none): evaluation drivers swap it in around each predict, so
+        an episode's masks depend on its seed alone, not on how many envs run in lockstep
+        or on the training stream, which evaluation leaves untouched."""
+        return {}
 
 
 # ----------------------------------------------------------------------------------------
@@ -173,4 +158,8 @@ def make_obs_hook(source: MaskModel) -> Callable[[dict], dict]:
         out["mask_fm"] = mask_fm
         return out
     add_mask_fm.source = source
+    # the training checkpoint saves and restores the source's random state through these
+    add_mask_fm.state_dict = source.state_dict
+    add_mask_fm.load_state_dict = source.load_state_dict
+    add_mask_fm.episode_state = source.episode_state
     return add_mask_fm

@@ -47,25 +47,29 @@ def _bench(args) -> int:
 
 
 def register(sub, bench) -> None:
+    from sd.cli import mask_specs_help, relevance_help, tasks_help
+    from sd.masks.base import FITTED_KINDS
+
     masks = sub.add_parser("masks", help="foundation-model masks: examples, fit, eval")
     masks_sub = masks.add_subparsers(dest="masks_command", metavar="WHAT")
     masks.set_defaults(func=lambda args: masks.print_help())
 
     p = masks_sub.add_parser("examples", help="collect N (RGB, GT mask) examples (distracted, "
                                               "train split) and a contact sheet PNG")
-    p.add_argument("--task", required=True, help="task name (see `sd envs list`)")
+    p.add_argument("--task", required=True, help=tasks_help())
     p.add_argument("--n", type=int, required=True,
                    help="number of examples: 1 = an initial state; >1 = random-agent states")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--videos", default=None, help="folder of video files (default: builtin)")
-    p.add_argument("--relevance", default="default", help="relevant-set variant")
+    p.add_argument("--relevance", default="default", help=relevance_help())
     p.add_argument("--image-size", type=int, default=64)
     p.set_defaults(func=_examples)
 
     p = masks_sub.add_parser("fit", help="fit a mask model on an examples directory (cached: "
                                          "an identical earlier fit in --out is reused)")
-    p.add_argument("--model", required=True, help="segformer | persam")
+    p.add_argument("--model", required=True,
+                   help=f"{' | '.join(FITTED_KINDS)} (`sd list mask-models`)")
     p.add_argument("--examples", required=True, help="directory from `sd masks examples`")
     p.add_argument("--out", required=True, help="model directory to write")
     p.add_argument("--weights", default=None,
@@ -83,10 +87,11 @@ def register(sub, bench) -> None:
 
     p = masks_sub.add_parser("eval", help="IoU/precision/recall on held-out test-split frames "
                                           "+ fit/predict wall time, as one CSV row")
-    p.add_argument("--task", required=True)
+    p.add_argument("--task", required=True, help=tasks_help())
     source = p.add_mutually_exclusive_group(required=True)
     source.add_argument("--model-dir", default=None, help="a fitted model directory")
-    source.add_argument("--spec", default=None, help="a corrupted-GT spec, e.g. corrupt-drop0.3")
+    source.add_argument("--spec", default=None,
+                        help="a corrupted-GT spec: " + mask_specs_help(corrupt_only=True))
     p.add_argument("--frames", type=int, default=200, help="test frames (default 200)")
     p.add_argument("--batch-size", type=int, default=32, help="frames per predict call")
     p.add_argument("--seed", type=int, default=0, help="test-frame seed (and corrupt-* seed)")

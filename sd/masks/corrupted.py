@@ -10,47 +10,20 @@ Spec: `corrupt-OP[+OP...]`, applied in the order written:
 e.g. `corrupt-drop0.3`, `corrupt-erode1`, `corrupt-drop0.2+erode1`.
 
 Deterministic given the seed: one numpy Generator, advanced by every predict call by an
-amount that depends only on the batch size (never on the mask contents).
+amount that depends only on the batch size (never on the mask contents). Its state is
+`state_dict()` (plain data), saved in training checkpoints so that a resumed run draws the
+same corruptions as an uninterrupted one.
 """
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
 
-from sd.errors import UserError
 from sd.masks.base import MaskModel, read_model_json, write_model_json
-
-PROBABILITY_OPS = ("drop", "flicker")
-RADIUS_OPS = ("erode", "dilate")
-OPS = PROBABILITY_OPS + RADIUS_OPS
-MAX_PARTS = 256                  # parts is uint8, so ids are < 256
-
-
-def parse_corruptions(text: str, spec: str) -> tuple:
-    """'drop0.2+erode1' -> (('drop', 0.2), ('erode', 1))."""
-    if not text:
-        raise UserError(f"mask model {spec!r}: expected corrupt-OP with OP one of "
-                        f"{', '.join(o + ('P' if o in PROBABILITY_OPS else 'K') for o in OPS)}")
-    ops = []
-    for item in text.split("+"):
-        match = re.fullmatch(r"([a-z]+)([0-9]*\.?[0-9]+)", item)
-        op = match.group(1) if match else item
-        if not match or op not in OPS:
-            raise UserError(f"mask model {spec!r}: unknown corruption {item!r}; valid: "
-                            "drop<P>, flicker<P> (0 <= P <= 1), erode<K>, dilate<K> (K >= 1 pixels)")
-        value = float(match.group(2))
-        if op in PROBABILITY_OPS and not 0.0 <= value <= 1.0:
-            raise UserError(f"mask model {spec!r}: {op} probability {value} is not in [0, 1]")
-        if op in RADIUS_OPS:
-            if value != int(value) or value < 1:
-                raise UserError(f"mask model {spec!r}: {op} radius {match.group(2)!r} must be an integer >= 1")
-            value = int(value)
-        ops.append((op, value))
-    return tuple(ops)
-
+from sd.masks.specs import (MAX_PARTS, OPS, PROBABILITY_OPS, RADIUS_OPS,  # noqa: F401 (re-exported)
+                            parse_corruptions, parse_spec)
 
 def _disk(radius: int) -> np.ndarray:
     """(1, 2r+1, 2r+1) footprint: a disk in the image plane, nothing across the batch."""
@@ -61,7 +34,6 @@ def _disk(radius: int) -> np.ndarray:
 class CorruptedGT(MaskModel):
 
     def __init__(self, spec: str, *, seed: int = 0):
-        from sd.masks.base import parse_spec
         parsed = parse_spec(spec)
         if parsed.kind != "corrupt":
             raise ValueError(f"CorruptedGT got a {parsed.kind} spec")
@@ -93,6 +65,17 @@ class CorruptedGT(MaskModel):
             elif op == "dilate":
                 mask = ndimage.binary_dilation(mask, structure=_disk(value))
         return mask
+
+    def state_dict(self) -> dict:
+        return {"spec": self.spec, "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("spec") != self.spec:
+            raise ValueError(f"mask source state is for {state.get('spec')!r}, not {self.spec!r}")
+        self.rng.bit_generator.state = state["rng"]
+
+    def episode_state(self, seed: int) -> dict:
+        return {"spec": self.spec, "rng": np.random.default_rng(seed).bit_generator.state}
 
     def save(self, directory):
         Path(directory).mkdir(parents=True, exist_ok=True)

@@ -152,7 +152,7 @@ def load_examples(directory) -> Examples:
                         "make one with `sd masks examples --task TASK --n N --seed S --out DIR`")
     try:
         meta = json.loads((directory / META_FILE).read_text())
-        with np.load(directory / EXAMPLES_FILE) as z:
+        with np.load(directory / EXAMPLES_FILE, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (json.JSONDecodeError, OSError, ValueError) as exc:
         raise UserError(f"corrupt examples directory {directory}: {str(exc).splitlines()[0]}") from None

@@ -253,7 +253,11 @@ class PerSamMaskModel(MaskModel):
         except UserError as exc:
             raise UserError(f"PerSAM model {directory} was made with SAM weights {info['weights']!r}, "
                             f"which cannot be loaded here: {exc}") from None
-        with np.load(directory / REFERENCE_FILE) as ref:
-            self.reference = {k: ref[k] for k in ref.files}
+        try:            # plain arrays only: a pickled object in the file is refused, never run
+            with np.load(directory / REFERENCE_FILE, allow_pickle=False) as ref:
+                self.reference = {k: ref[k] for k in ref.files}
+        except (OSError, ValueError) as exc:
+            raise UserError(f"corrupt PerSAM model directory {directory} ({REFERENCE_FILE}: "
+                            f"{str(exc).splitlines()[0]})") from None
         self.info = info
         return self

@@ -192,7 +192,9 @@ class SegformerMaskModel(MaskModel):
         self.spec, self.label, self.name = info["spec"], info["label"], info["name"]
         self.backgrounds, self.info = None, info
         try:
-            self.model = SegformerForSemanticSegmentation.from_pretrained(directory / WEIGHTS_SUBDIR)
+            # save() writes safetensors; never fall back to a (pickled) pytorch_model.bin
+            self.model = SegformerForSemanticSegmentation.from_pretrained(
+                directory / WEIGHTS_SUBDIR, use_safetensors=True)
         except OSError as exc:
             raise UserError(f"corrupt SegFormer model directory {directory}: {str(exc).splitlines()[0]}") from None
         self.model.eval()

@@ -141,8 +141,8 @@ $defs:
     additionalProperties: false
     properties:
       size:
-        enum: [tiny, xs, s]
-        description: agent model size (s = the paper's DreamerV3 S)
+        enum: [tiny, cpu, xs, s, m]
+        description: agent model size preset of sd.agent.config.SIZES (s = the paper's DreamerV3 S; cpu = the CPU studies' preset)
       steps:
         type: integer
         minimum: 1
@@ -209,7 +209,7 @@ $defs:
       reference:
         type: boolean
         default: false
-        description: add the paper's numbers (DESIGN.md §8) beside ours where it has them
+        description: add the paper's numbers (docs/design.md §8) beside ours where it has them
   figure:
     type: object
     additionalProperties: false
@@ -231,6 +231,13 @@ $defs:
       methods:
         $ref: "#/$defs/names"
         description: methods to draw, in legend order (default - every method)
+      reference:
+        enum: [dreamerv3]
+        description: >
+          curves only - draw published reference curves beside ours where they exist for a
+          panel's task; dreamerv3 = the official DreamerV3 on clean DMC vision
+          (analysis/reference_curves/dreamerv3_dmcvision.json: size S, train ratio 512, 5 seeds;
+          mean and min-max band), up to a little past our last evaluation
       tasks:
         $ref: "#/$defs/names"
         description: panels, in order (default - every task)

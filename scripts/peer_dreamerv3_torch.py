@@ -1,0 +1,685 @@
+"""Train NM512/dreamerv3-torch (a second DreamerV3 v1 implementation, MIT) at this suite's
+configuration and write its evaluations as a run folder of ours, so the same tables and
+figure code read both. Its code stays in its own checkout; this script only drives it.
+
+    git clone https://github.com/NM512/dreamerv3-torch DIR      # read at commit 6ef8646
+    python scripts/peer_dreamerv3_torch.py --repo DIR --profile learn-check \\
+        --task dmc/cheetah-run --seed 0 --out results/peer/dmc-cheetah-run/dreamerv3-torch/seed0
+    python scripts/peer_dreamerv3_torch.py --repo DIR --size tiny --steps 2000 --prefill 1000 \\
+        --eval-every 1000 --eval-episodes 1 --batch 4x16 --out /tmp/peer-smoke
+    python scripts/peer_dreamerv3_torch.py --out RUN --convert-only   # re-read its logs only
+
+The budget comes from a study profile's `run:` block (configs/study/NAME.yaml: size,
+steps, prefill, train_ratio, eval_every, eval_episodes, ..., and `set:` overrides), from
+explicit flags (which win over the profile), or from our defaults. It is resolved into our
+RunConfig (sd.agent.config.make_config) and then mapped onto the peer's config keys
+(`peer_overrides`, recorded in <out>/config.yaml with the mapping and every difference
+noted). `--peer-set key=value` sets a peer key directly (e.g. `--peer-set pretrain=0`).
+
+Run folder (<out>): config.yaml, provenance.json (peer commit), peer_logdir/ (the peer's
+own logdir: metrics.jsonl, train_eps/, eval_eps/, latest.pt, tensorboard events),
+peer.log (its stdout/stderr), eval.jsonl (rewritten atomically as evaluations appear), and
+`done` last (JSON summary), only once the final evaluation (step >= --steps) is logged.
+Rerunning the same command resumes: the peer reloads <logdir>/latest.pt itself.
+
+How the peer counts (file:line at commit 6ef8646):
+- Env steps are frames: `steps`, `eval_every`, `log_every`, `time_limit` are given in
+  frames and divided by action_repeat (dreamer.py:213-216); its logger step is
+  action_repeat x policy steps (dreamer.py:82-83, 224, 281). So its metrics.jsonl "step"
+  is in frames, the unit of our eval.jsonl, and needs no conversion.
+- `prefill` is NOT divided: it is policy steps (dreamer.py:252, count_steps at 136-137
+  counts policy steps; logger.step += prefill * action_repeat at 281). We pass
+  ceil(our prefill frames / action_repeat), as our loop does (sd/agent/train.py).
+- Train ratio: one update every batch_size*batch_length/train_ratio policy steps
+  (dreamer.py:34-35 with tools.Every, tools.py:842-855; steps counted at dreamer.py:82):
+  updates per decision = train_ratio/(B*T), the same definition as ours, passed unchanged.
+  Differences: the first training call does `pretrain` (default 100) updates at once
+  (dreamer.py:36, 61-64; not repeated on resume, 299); ours has no such burst.
+- Its budget includes the prefill (agent._step starts at the prefill, dreamer.py:41).
+- Evaluation: before each block of eval_every policy steps, eval_episode_num episodes with
+  the actor's mode (dreamer.py:97-99, 302-315), so at frames prefill + k*eval_every; ours
+  evaluates at 0, eval_every, ... (at episode ends) with a sampled policy by default. The
+  loop runs while step < steps + eval_every (dreamer.py:302), i.e. it trains eval_every
+  more steps after the last evaluation; this script stops it once an evaluation at
+  step >= steps is logged (nothing logged after it would change).
+- Its logger (tools.py:77-85) appends {"step", ...scalars} to <logdir>/metrics.jsonl; an
+  evaluation row holds eval_return (mean over the episodes), eval_length (policy steps, as
+  our length_mean), eval_episodes (tools.py:226-243). Per-episode returns are not logged,
+  but every eval episode is saved as eval_eps/<YYYYmmddTHHMMSS>-<uuid>-<len>.npz
+  (tools.py:205, 295-306; wrappers.py:108-117); `convert` recovers the per-episode list
+  from them when the window of eval_episodes files matches the logged mean, else
+  `returns` is [return_mean].
+- Resume: latest.pt in the logdir is loaded (dreamer.py:295-299), the step is recounted
+  from the saved train episodes (dreamer.py:222), and it evaluates again at that step.
+- Env: its own DMC wrapper (envs/dmc.py; clean DMC, no video backgrounds, camera 0 except
+  quadruped), seeded seed+0 for both the train and the eval env (dreamer.py:152, 238-239);
+  its replay sampler uses a fixed seed 0 (tools.py:323-324).
+
+Packages: the peer's requirements (gym, ruamel.yaml, moviepy) are not needed. ruamel.yaml
+is only used by dreamer.py's __main__ (we call dreamer.main directly); `gym` (only its
+spaces and Wrapper) is provided from gymnasium when not installed; videos are only
+TensorBoard logging, so Logger.video is a no-op and video_pred_log is off (no moviepy).
+dreamer.py forces MUJOCO_GL=osmesa on import (dreamer.py:7); the caller's value (egl by
+default) is put back before dm_control loads. To use the real packages instead:
+`pip install gym==0.26.2 ruamel.yaml moviepy`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+import types
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+PEER = "NM512/dreamerv3-torch"
+PEER_BASE = ("defaults", "dmc_vision")     # configs.yaml sections the peer's DMC runs use
+LOGDIR = "peer_logdir"
+CHILD_CONFIG = "peer_config.json"
+POLL_S = 5.0                               # seconds between looks at the peer's log
+PRINT_S = 30.0                             # seconds between progress lines
+
+# Our agent/run keys -> peer keys, always passed (sizes, batch, budget).
+ALWAYS = {
+    "agent.deter": ["dyn_deter"],
+    "agent.units": ["dyn_hidden", "units"],
+    "agent.stoch": ["dyn_stoch"],
+    "agent.classes": ["dyn_discrete"],
+    "agent.layers": ["actor.layers", "critic.layers", "reward_head.layers", "cont_head.layers"],
+    "agent.cnn_depth": ["encoder.cnn_depth", "decoder.cnn_depth"],
+    "agent.image_size": ["size"],
+    "agent.batch_size": ["batch_size"],
+    "agent.batch_length": ["batch_length"],
+    "train_ratio": ["train_ratio"],
+    "prefill": ["prefill"],
+    "steps": ["steps"],
+    "eval_every": ["eval_every"],
+    "eval_episodes": ["eval_episode_num"],
+    "action_repeat": ["action_repeat"],
+    "episode_limit": ["time_limit"],
+    "log_every": ["log_every"],
+    "replay_capacity": ["dataset_size"],
+    "seed": ["seed"],
+    "device": ["device"],
+}
+# Recipe keys with a peer counterpart: passed only when set away from our default, so the
+# peer otherwise runs its own v1 values (equal to ours up to rounding, e.g. discount).
+IF_CHANGED = {
+    "agent.minres": ["encoder.minres", "decoder.minres"],
+    "agent.unimix": ["unimix_ratio"],
+    "agent.free_nats": ["kl_free"],
+    "agent.loss_scales.dyn": ["dyn_scale"],
+    "agent.loss_scales.rep": ["rep_scale"],
+    "agent.loss_scales.reward": ["reward_head.loss_scale"],
+    "agent.loss_scales.cont": ["cont_head.loss_scale"],
+    "agent.model_lr": ["model_lr"],
+    "agent.model_eps": ["opt_eps"],
+    "agent.model_clip": ["grad_clip"],
+    "agent.actor_lr": ["actor.lr"],
+    "agent.actor_eps": ["actor.eps"],
+    "agent.actor_clip": ["actor.grad_clip"],
+    "agent.critic_lr": ["critic.lr"],
+    "agent.critic_eps": ["critic.eps"],
+    "agent.critic_clip": ["critic.grad_clip"],
+    "agent.imag_horizon": ["imag_horizon"],
+    "agent.horizon": ["discount"],
+    "agent.return_lambda": ["discount_lambda"],
+    "agent.actor_entropy": ["actor.entropy"],
+    "agent.actor_minstd": ["actor.min_std"],
+    "agent.actor_maxstd": ["actor.max_std"],
+    "agent.slow_critic_fraction": ["critic.slow_target_fraction"],
+    "agent.slow_critic_every": ["critic.slow_target_update"],
+}
+# Fixed for every peer run: one env, no subprocess envs, eager fp32, no videos.
+FIXED = {"envs": 1, "parallel": False, "compile": False, "precision": 32,
+         "video_pred_log": False, "deterministic_run": False}
+# Our keys that do not apply to a peer run (its own env, loop and logs).
+NOT_APPLICABLE = {"task", "method", "out", "threads", "progress", "render_quality",
+                  "mask_model", "replay_chunk", "ckpt_every", "size"}
+
+
+class UsageError(Exception):
+    """A bad flag or input, reported in one line (exit 2)."""
+
+
+# ----------------------------------------------------------------------------- mapping
+
+def peer_task(task: str) -> str:
+    """`dmc/cheetah-run` -> `dmc_cheetah_run` (dreamer.py:147 splits suite_task at the first
+    `_`, envs/dmc.py:9 domain_task at the next; ball_in_cup is spelled `cup`, dmc.py:10)."""
+    suite, sep, name = task.partition("/")
+    if suite != "dmc" or not sep or "-" not in name:
+        raise UsageError(f"--task {task!r}: only DeepMind Control tasks (dmc/DOMAIN-TASK) run on the peer")
+    domain, _, rest = name.partition("-")
+    domain = "cup" if domain in ("ball_in_cup", "ball-in-cup", "cup") else domain
+    return f"dmc_{domain}_{rest.replace('-', '_')}"
+
+
+def _flat(tree: dict, prefix: str = "") -> dict:
+    flat = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def _set_dotted(tree: dict, key: str, value) -> None:
+    *parents, last = key.split(".")
+    for part in parents:
+        tree = tree.setdefault(part, {})
+    tree[last] = value
+
+
+def _peer_value(ours_key: str, peer_key: str, value, cfg_flat: dict):
+    if ours_key == "agent.image_size":
+        return [int(value), int(value)]
+    if ours_key == "prefill":            # frames -> policy steps (not divided by the peer)
+        return math.ceil(value / cfg_flat["action_repeat"])
+    if ours_key == "episode_limit":      # decisions (0 = DMC's own 1000 frames) -> frames
+        return int(value) * cfg_flat["action_repeat"] if value else 1000
+    if ours_key == "agent.horizon":
+        return 1.0 - 1.0 / float(value)
+    if ours_key == "device":
+        return "cuda:0" if value == "cuda" else value
+    return value
+
+
+def peer_overrides(cfg, default_cfg, task: str) -> tuple[dict, list[str], list[str]]:
+    """Our resolved RunConfig -> (peer config overrides as a nested dict, mapping lines,
+    notes). `default_cfg` is our config at the same size preset with nothing set (what
+    "changed" is measured against)."""
+    from sd.agent.config import to_dict
+
+    ours, base = _flat(to_dict(cfg)), _flat(to_dict(default_cfg))
+    overrides: dict = {"task": peer_task(task)}
+    mapping = [f"task={task} -> task={overrides['task']}"]
+    notes: list[str] = []
+    for table, always in ((ALWAYS, True), (IF_CHANGED, False)):
+        for key, peer_keys in table.items():
+            value = ours[key]
+            if not always and value == base[key]:
+                continue
+            for peer_key in peer_keys:
+                _set_dotted(overrides, peer_key, _peer_value(key, peer_key, value, ours))
+            mapped = ", ".join(f"{k}={_peer_value(key, k, value, ours)}" for k in peer_keys)
+            mapping.append(f"{key}={value} -> {mapped}")
+    for key, value in FIXED.items():
+        overrides[key] = value
+    mapping.append("fixed: " + ", ".join(f"{k}={v}" for k, v in FIXED.items()))
+    mapped = set(ALWAYS) | set(IF_CHANGED) | NOT_APPLICABLE
+    for key in sorted(ours):
+        if key not in mapped and ours[key] != base.get(key):
+            notes.append(f"{key}={ours[key]!r} has no peer counterpart: not applied "
+                         f"(the peer uses its own value)")
+    if cfg.render_quality != "default":
+        notes.append(f"render_quality={cfg.render_quality}: the peer renders with its own DMC wrapper")
+    notes += [
+        "eval: the peer evaluates with the actor's mode (ours: eval_policy="
+        f"{cfg.eval_policy}), at frames prefill + k*eval_every, on clean DMC (no video backgrounds)",
+        "updates: the peer adds `pretrain` updates (default 100) at its first training step",
+    ]
+    return overrides, mapping, notes
+
+
+def yaml12_loader():
+    """configs.yaml is YAML 1.2 (the peer reads it with ruamel): `3e-5` is a float."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(
+        r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|[0-9][0-9_]*[eE][-+]?[0-9]+"
+        r"|\.[0-9_]+(?:[eE][-+]?[0-9]+)?|\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"), list("-+0123456789."))
+    return Loader
+
+
+def merge(base: dict, update: dict) -> dict:
+    """Recursive update, as dreamer.py's __main__ merges config sections (dreamer.py:350-355)."""
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            merge(base[key], value)
+        else:
+            base[key] = value
+    return base
+
+
+def peer_config(repo: Path, overrides: dict, logdir: Path) -> dict:
+    """The peer's full config: configs.yaml defaults <- dmc_vision <- overrides."""
+    import yaml
+
+    sections = yaml.load((repo / "configs.yaml").read_text(), Loader=yaml12_loader())
+    config: dict = {}
+    for name in PEER_BASE:
+        merge(config, json.loads(json.dumps(sections[name])))
+    unknown = [k for k in _flat(overrides) if k.split(".")[0] not in config]
+    if unknown:
+        raise UsageError(f"peer key(s) {', '.join(unknown)} not in {repo / 'configs.yaml'} defaults")
+    merge(config, json.loads(json.dumps(overrides)))
+    config["logdir"] = str(logdir)
+    return config
+
+
+# --------------------------------------------------------------------------- our config
+
+def load_profile(name: str, task: str) -> dict:
+    """A study profile's `run:` settings (its experiment's `run:` for `task` on top)."""
+    import yaml
+
+    path = Path(name)
+    if not path.suffix:
+        path = ROOT / "configs" / "study" / f"{name}.yaml"
+    if not path.is_file():
+        raise UsageError(f"--profile {name}: {path} not found (give the budget as flags instead)")
+    study = yaml.safe_load(path.read_text()) or {}
+    settings = dict(study.get("run") or {})
+    for exp in (study.get("experiments") or {}).values():
+        if task in (exp.get("tasks") or []):
+            settings.update(exp.get("run") or {})
+            break
+    return settings
+
+
+def resolve_ours(args) -> tuple:
+    """-> (our resolved RunConfig, the same size with nothing set, settings source)."""
+    from sd.agent.config import make_config
+
+    settings = load_profile(args.profile, args.task) if args.profile else {}
+    sets = [f"{k}={v}" for k, v in (settings.pop("set", None) or {}).items()]
+    profile_size = settings.pop("size", None)
+    size = args.size or profile_size or "s"
+    flags = {"steps": args.steps, "prefill": args.prefill, "train_ratio": args.train_ratio,
+             "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
+             "action_repeat": args.action_repeat, "device": args.device}
+    settings.update({k: v for k, v in flags.items() if v is not None})
+    if args.batch:
+        m = re.fullmatch(r"(\d+)x(\d+)", args.batch)
+        if not m:
+            raise UsageError(f"--batch {args.batch!r}: expected BxT, e.g. 16x64")
+        sets += [f"agent.batch_size={m[1]}", f"agent.batch_length={m[2]}"]
+    sets += list(args.set or [])
+    settings.update(task=args.task, seed=args.seed, threads=args.threads)
+    cfg = make_config(size=size, sets=sets, **settings)
+    return cfg, make_config(size=size), {"profile": args.profile, "size": size, "sets": sets,
+                                         "run_fields": settings}
+
+
+def parse_peer_sets(items) -> dict:
+    import yaml
+
+    out: dict = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise UsageError(f"--peer-set expects key=value, got {item!r}")
+        _set_dotted(out, key.strip(), yaml.safe_load(raw))
+    return out
+
+
+# ---------------------------------------------------------------------------- converter
+
+def _read_jsonl(path: Path) -> list[dict]:
+    """Rows of a JSONL log that may still be written: a last line that does not parse (a
+    half-written append) is left out; a bad line before it is an error."""
+    lines = path.read_text().split("\n")
+    rows = []
+    for lineno, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if all(not rest.strip() for rest in lines[lineno:]):
+                break                             # the last line, half written
+            raise ValueError(f"{path}:{lineno}: not JSON") from None
+        if isinstance(row, dict):
+            rows.append(row)
+    return rows
+
+
+def _episode_returns(eval_dir: Path) -> list[float]:
+    """Returns of the saved eval episodes in the order they were played (file name starts
+    with the reset time to the second; ties by modification time)."""
+    import numpy as np
+
+    files = []
+    for f in eval_dir.glob("*.npz"):
+        try:
+            files.append(((f.name.split("-")[0], f.stat().st_mtime_ns, f.name), f))
+        except OSError:
+            continue
+    returns = []
+    for _, f in sorted(files):
+        try:
+            with np.load(f) as episode:
+                returns.append(float(np.asarray(episode["reward"], np.float32).sum()))
+        except Exception:                          # half-written or unreadable: skip
+            continue
+    return returns
+
+
+def convert(peer_metrics_path, eval_dir=None) -> list[dict]:
+    """The peer's metrics.jsonl -> our eval.jsonl rows, one per evaluation:
+    {"step" (frames), "return_mean", "returns", "length_mean", "iou_mean": None, "ious": None}.
+    A row at a step <= an earlier row's (a resumed run re-evaluating) replaces the rows
+    from that step on, as our own resumed runs do. With `eval_dir` (the peer's eval_eps/),
+    `returns` lists each episode's return when eval_episodes consecutive saved episodes
+    average to the logged eval_return; otherwise it is [return_mean]."""
+    rows: list[dict] = []
+    for row in _read_jsonl(Path(peer_metrics_path)):
+        if "eval_return" not in row or "step" not in row:
+            continue
+        step = int(row["step"])
+        while rows and rows[-1]["step"] >= step:
+            rows.pop()
+        mean = float(row["eval_return"])
+        length = row.get("eval_length")
+        rows.append({"step": step, "return_mean": mean, "returns": [mean],
+                     "length_mean": None if length is None else float(length),
+                     "iou_mean": None, "ious": None,
+                     "_n": int(row.get("eval_episodes") or 1)})
+    episodes = _episode_returns(Path(eval_dir)) if eval_dir and Path(eval_dir).is_dir() else []
+    cursor = 0
+    for row in rows:
+        n = row.pop("_n")
+        for start in range(cursor, len(episodes) - n + 1):
+            window = episodes[start:start + n]
+            if abs(sum(window) / n - row["return_mean"]) <= 1e-5 * max(1.0, abs(row["return_mean"])):
+                row["returns"], cursor = window, start + n
+                break
+    return rows
+
+
+def write_eval(out: Path, rows: list[dict]) -> None:
+    from sd.atomic import atomic_write_text
+
+    atomic_write_text(out / "eval.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+
+
+# -------------------------------------------------------------------------------- child
+
+def _gym_from_gymnasium() -> types.ModuleType:
+    """The part of gym the peer's DMC path uses: gym.spaces and gym.Wrapper (attribute
+    access falls through to the wrapped env)."""
+    import gymnasium
+
+    gym = types.ModuleType("gym")
+    gym.spaces = gymnasium.spaces
+
+    class Wrapper:
+        def __init__(self, env):
+            self.env = env
+
+        def __getattr__(self, name):
+            if name.startswith("__") or "env" not in self.__dict__:
+                raise AttributeError(name)
+            return getattr(self.__dict__["env"], name)
+
+        def step(self, action):
+            return self.env.step(action)
+
+        def reset(self):
+            return self.env.reset()
+
+        def close(self):
+            close = getattr(self.env, "close", None)
+            return close() if close else None
+
+    gym.Wrapper = Wrapper
+    return gym
+
+
+def child(config_path: Path) -> int:
+    """Run dreamer.main(config) in this process (started by `run` with the thread env)."""
+    payload = json.loads(config_path.read_text())
+    repo, config, threads = Path(payload["repo"]), payload["config"], payload["threads"]
+    mujoco_gl = os.environ.get("MUJOCO_GL", "egl")
+    import sd  # noqa: F401  our allocator and OpenMP settings, as for our own runs
+    import torch
+    import warnings
+
+    warnings.filterwarnings("ignore", category=FutureWarning)   # its torch.cuda.amp calls
+    torch.set_num_threads(threads)
+    try:
+        import gym  # noqa: F401
+    except ImportError:
+        sys.modules["gym"] = _gym_from_gymnasium()
+        sys.modules["gym.spaces"] = sys.modules["gym"].spaces
+    try:
+        import ruamel.yaml  # noqa: F401
+    except ImportError:                              # only dreamer.py's __main__ uses it
+        for name in ("ruamel", "ruamel.yaml"):
+            sys.modules.setdefault(name, types.ModuleType(name))
+    sys.path.insert(0, str(repo))
+    import dreamer
+    import tools
+
+    os.environ["MUJOCO_GL"] = mujoco_gl              # dreamer.py:7 sets osmesa
+    if mujoco_gl == "egl":
+        os.environ["PYOPENGL_PLATFORM"] = "egl"
+    tools.Logger.video = lambda self, name, value: None   # TensorBoard videos need moviepy
+    namespace = argparse.Namespace(**{k: tools.args_type(v)(v) for k, v in config.items()})
+    print(f"peer: dreamer.main at {repo}, torch threads {torch.get_num_threads()}", flush=True)
+    dreamer.main(namespace)
+    return 0
+
+
+# --------------------------------------------------------------------------------- main
+
+def _git(repo: Path, *args) -> str | None:
+    try:
+        res = subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return res.stdout.strip() if res.returncode == 0 else None
+
+
+def _provenance(repo: Path, threads: int) -> dict:
+    import torch
+
+    return {"peer": PEER, "peer_repo": str(repo.resolve()), "peer_commit": _git(repo, "rev-parse", "HEAD"),
+            "peer_dirty": bool(_git(repo, "status", "--porcelain", "--untracked-files=no")),
+            "git_commit": _git(ROOT, "rev-parse", "HEAD"), "python": platform.python_version(),
+            "torch": torch.__version__, "host": platform.node(), "threads": threads,
+            "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def _refresh(out: Path, logdir: Path) -> list[dict]:
+    metrics = logdir / "metrics.jsonl"
+    if not metrics.is_file():
+        return []
+    rows = convert(metrics, logdir / "eval_eps")
+    write_eval(out, rows)
+    return rows
+
+
+def _last_step(logdir: Path) -> int | None:
+    try:
+        rows = _read_jsonl(logdir / "metrics.jsonl")
+    except (OSError, ValueError):
+        return None
+    return int(rows[-1]["step"]) if rows and "step" in rows[-1] else None
+
+
+def _train(args, out: Path, logdir: Path, target: int) -> tuple[int, bool]:
+    """Run the peer in a child process until it exits or has logged an evaluation at
+    step >= target (then stop it) -> (its exit status, whether we stopped it)."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(args.threads), "MKL_NUM_THREADS": str(args.threads),
+           "PYTHONUNBUFFERED": "1"}
+    env.setdefault("MUJOCO_GL", "egl")
+    start, stopped, printed = time.time(), False, 0.0
+    with (out / "peer.log").open("a") as log:
+        proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--child",
+                                 str(out / CHILD_CONFIG)], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, bufsize=1)
+        def pump():
+            for line in proc.stdout:
+                log.write(line)
+                log.flush()
+                if not args.quiet:
+                    sys.stdout.write(line)
+                    sys.stdout.flush()
+
+        reader = threading.Thread(target=pump, daemon=True)
+        reader.start()
+        try:
+            while proc.poll() is None:
+                time.sleep(POLL_S)
+                rows = _refresh(out, logdir)
+                if time.time() - printed >= PRINT_S:
+                    printed = time.time()
+                    step = _last_step(logdir)
+                    last = f", last eval {rows[-1]['return_mean']:.1f} at {rows[-1]['step']}" if rows else ""
+                    print(f"[peer] step {step if step is not None else 0}/{target} frames, "
+                          f"{len(rows)} evals{last}, {time.time() - start:.0f} s", file=sys.stderr, flush=True)
+                if rows and rows[-1]["step"] >= target and proc.poll() is None:
+                    stopped = True          # its loop would train eval_every more steps
+                    proc.send_signal(signal.SIGTERM)
+                    try:
+                        proc.wait(timeout=60)
+                    except subprocess.TimeoutExpired:
+                        proc.kill()
+        except KeyboardInterrupt:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait()
+            raise
+        rc = proc.wait()
+        reader.join(timeout=10)
+    return rc, stopped
+
+
+def run(args) -> int:
+    import yaml
+    from sd.atomic import atomic_write_json, atomic_write_text
+
+    repo, out = args.repo, args.out
+    if repo is None or not (repo / "dreamer.py").is_file() or not (repo / "configs.yaml").is_file():
+        raise UsageError(f"--repo {repo}: not a dreamerv3-torch checkout (needs dreamer.py and configs.yaml)")
+    if (out / "done").is_file():
+        print(f"{out}: already done ({out / 'done'}); delete it to train again")
+        return 0
+    cfg, default_cfg, source = resolve_ours(args)
+    overrides, mapping, notes = peer_overrides(cfg, default_cfg, args.task)
+    merge(overrides, parse_peer_sets(args.peer_set))
+    if args.peer_set:
+        mapping.append("--peer-set: " + ", ".join(args.peer_set))
+    logdir = (out / LOGDIR).resolve()
+    config = peer_config(repo, overrides, logdir)
+    from sd.agent.config import to_dict
+
+    record = {"peer": PEER, "task": args.task, "seed": args.seed, "threads": args.threads,
+              "peer_config": config, "peer_overrides": overrides, "mapping": mapping,
+              "notes": notes, "ours": to_dict(cfg), "source": source}
+    old = out / "config.yaml"
+    if old.is_file() and (logdir / "latest.pt").is_file():
+        before = (yaml.safe_load(old.read_text()) or {}).get("peer_config") or {}
+        changed = sorted(k for k in set(_flat(before)) | set(_flat(config))
+                         if k not in ("steps", "logdir") and _flat(before).get(k) != _flat(config).get(k))
+        if changed:
+            raise UsageError(f"{out} holds a peer run with other settings ({', '.join(changed)}); "
+                             f"use another --out or delete it")
+    out.mkdir(parents=True, exist_ok=True)
+    print("peer config (ours -> dreamerv3-torch):")
+    for line in mapping:
+        print(f"  {line}")
+    for line in notes:
+        print(f"  note: {line}")
+    atomic_write_text(out / "config.yaml", yaml.safe_dump(record, sort_keys=False))
+    prov = _provenance(repo, args.threads)
+    old_prov = out / "provenance.json"
+    if (logdir / "latest.pt").is_file() and old_prov.is_file():
+        first = json.loads(old_prov.read_text())
+        prov = {**first, "resumes": first.get("resumes", []) + [prov]}
+        print(f"resuming from {logdir / 'latest.pt'}")
+    atomic_write_json(old_prov, prov)
+    atomic_write_json(out / CHILD_CONFIG, {"repo": str(repo.resolve()), "config": config,
+                                           "threads": args.threads})
+    start, target = time.time(), cfg.steps
+    rows = _refresh(out, logdir)
+    if rows and rows[-1]["step"] >= target:     # evaluated to the end before a crash
+        rc, stopped = None, False
+        print(f"{logdir}: already evaluated at step {rows[-1]['step']} >= {target}; not training")
+    else:
+        rc, stopped = _train(args, out, logdir, target)
+    rows = _refresh(out, logdir)
+    wall = time.time() - start
+    finished = bool(rows) and rows[-1]["step"] >= target
+    if not finished:
+        print(f"peer run ended (exit {rc}) before an evaluation at step >= {target}; "
+              f"see {out / 'peer.log'}; rerun to resume", file=sys.stderr)
+        return rc if rc and rc > 0 else 1
+    summary = {"peer": PEER, "peer_commit": prov.get("peer_commit"), "evaluations": len(rows),
+               "final_step": rows[-1]["step"], "final_return": rows[-1]["return_mean"],
+               "wall_s": wall, "peer_exit": rc, "stopped_after_final_eval": stopped}
+    atomic_write_json(out / "done", summary)       # last: the run is complete
+    print(f"done: {len(rows)} evaluations, final return {rows[-1]['return_mean']:.1f} at step "
+          f"{rows[-1]['step']}, {wall:.0f} s -> {out / 'eval.jsonl'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--repo", type=Path, help="checkout of NM512/dreamerv3-torch")
+    p.add_argument("--out", type=Path, help="run folder to write")
+    p.add_argument("--task", default="dmc/cheetah-run")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", help="study profile (configs/study/NAME.yaml or a path) whose run: block sets the budget")
+    p.add_argument("--size", help="size preset (sd.agent.config.SIZES)")
+    p.add_argument("--steps", type=int, help="env steps (frames), prefill included")
+    p.add_argument("--prefill", type=int, help="env steps (frames) of random actions")
+    p.add_argument("--train-ratio", type=float, help="replayed steps per decision")
+    p.add_argument("--batch", help="BxT replay batch, e.g. 16x64")
+    p.add_argument("--eval-every", type=int, help="env steps (frames) between evaluations")
+    p.add_argument("--eval-episodes", type=int)
+    p.add_argument("--action-repeat", type=int)
+    p.add_argument("--device", choices=("cpu", "cuda"))
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="our config key (as sd train --set)")
+    p.add_argument("--peer-set", action="append", metavar="KEY=VALUE", help="a peer config key, e.g. pretrain=0")
+    p.add_argument("--threads", type=int, default=1, help="torch/OpenMP threads of the peer")
+    p.add_argument("--quiet", action="store_true", help="peer output to <out>/peer.log only")
+    p.add_argument("--convert-only", action="store_true", help="only rewrite <out>/eval.jsonl from peer_logdir")
+    p.add_argument("--child", type=Path, help=argparse.SUPPRESS)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.child:
+        return child(args.child)
+    try:
+        if args.out is None:
+            raise UsageError("--out is required")
+        if args.convert_only:
+            logdir = args.out / LOGDIR
+            if not (logdir / "metrics.jsonl").is_file():
+                raise UsageError(f"{logdir / 'metrics.jsonl'}: missing")
+            rows = _refresh(args.out, logdir)
+            print(f"{len(rows)} evaluations -> {args.out / 'eval.jsonl'}")
+            return 0
+        return run(args)
+    except UsageError as exc:
+        print(f"peer_dreamerv3_torch: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        from sd.errors import UserError
+        if isinstance(exc, UserError):
+            print(f"peer_dreamerv3_torch: error: {exc}", file=sys.stderr)
+            return 2
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Evaluation in lockstep (several test envs, one batched policy call per step) gives each
+episode the result it gets when evaluated alone, whatever the number of envs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from sd.agent.agent import Agent
+from sd.agent.config import make_config
+from sd.agent.driver import Driver, evaluate, make_env
+from sd.method import load_method
+
+
+class _SeedLengthEnv:
+    """An env whose episode length and rewards depend on the reset seed and the actions, so
+    drivers finish at different times and a wrong action shows in the return."""
+
+    class _Space:
+        shape = (2,)
+
+    action_space = _Space()
+
+    def reset(self, seed=None):
+        self.rng = np.random.default_rng(seed)
+        self.length, self.t = 3 + seed % 5, 0
+        return self._obs(), {}
+
+    def _obs(self):
+        return {"image": self.rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)}
+
+    def step(self, action):
+        self.t += 1
+        reward = float(np.sum(action * np.array([1.0, -0.5])))
+        return self._obs(), reward, False, self.t >= self.length, {}
+
+    def close(self):
+        pass
+
+
+def _tiny_agent(action_dim: int) -> Agent:
+    cfg = make_config(size="tiny")
+    return Agent(cfg.agent, load_method("dreamer"), action_dim, seed=0)
+
+
+@pytest.mark.parametrize("mode", ["sample", "mode"])
+def test_lockstep_returns_match_sequential_with_uneven_lengths(mode):
+    agent = _tiny_agent(2)
+    seeds = [11, 12, 13, 14, 15, 16, 17]          # lengths 4, 5, 6, 7, 3, 4, 5
+    results = {}
+    for n_envs in (1, 3):
+        drivers = [Driver(_SeedLengthEnv()) for _ in range(n_envs)]
+        finished = []
+        results[n_envs] = evaluate(agent, drivers, len(seeds), seeds, mode,
+                                   torch.Generator().manual_seed(5), finished.append)
+        assert [len(f) for f in finished] == list(range(1, len(seeds) + 1))   # progress per episode
+    assert results[1]["length_mean"] == np.mean([3 + s % 5 for s in seeds])
+    for n_envs in (3,):
+        np.testing.assert_allclose(results[n_envs]["returns"], results[1]["returns"], rtol=1e-5, atol=1e-6)
+    if mode == "sample":                          # the noise is per episode: returns differ
+        assert len(set(np.round(results[1]["returns"], 6))) == len(seeds)
+
+
+def test_evaluation_generator_changes_the_noise():
+    agent = _tiny_agent(2)
+    seeds = [11, 12, 13]
+    a = evaluate(agent, Driver(_SeedLengthEnv()), 3, seeds, "sample", torch.Generator().manual_seed(1))
+    b = evaluate(agent, Driver(_SeedLengthEnv()), 3, seeds, "sample", torch.Generator().manual_seed(2))
+    assert a["returns"] != b["returns"]
+
+
+def test_act_batch_rows_match_act_alone():
+    """A row of a batched act call, with its own generator, equals `act` on that observation
+    with a generator in the same state; rows are independent of each other."""
+    agent = _tiny_agent(3)
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (4, 64, 64, 3), dtype=np.uint8)
+    state = tuple(t.expand(4, -1).clone() for t in agent.initial_state())
+    gens = [torch.Generator().manual_seed(100 + i) for i in range(4)]
+    actions, _ = agent.act_batch({"image": images}, state, np.ones(4, bool), "sample", gens)
+    for i in range(4):
+        alone, _ = agent.act({"image": images[i]}, agent.initial_state(), True, "sample",
+                             torch.Generator().manual_seed(100 + i))
+        np.testing.assert_allclose(actions[i], alone, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(actions[0], actions[1])
+
+
+def test_lockstep_on_a_real_env_matches_sequential():
+    """The real cartpole (clean env, fast render): 3 episodes of 15 steps, 1 env vs 2."""
+    cfg = make_config(size="tiny", task="dmc/cartpole-swingup", render_quality="fast", episode_limit=15)
+    spec = load_method("dreamer-star")
+    out, agent = {}, None
+    for n_envs in (1, 2):
+        drivers = [Driver(make_env(cfg, spec, "test", 0), None, cfg.episode_limit) for _ in range(n_envs)]
+        agent = agent or Agent(cfg.agent, spec, int(drivers[0].env.action_space.shape[0]), seed=0)
+        try:
+            out[n_envs] = evaluate(agent, drivers, 3, [7, 8, 9], "sample", torch.Generator().manual_seed(0))
+        finally:
+            for d in drivers:
+                d.env.close()
+    assert out[1]["length_mean"] == 15
+    np.testing.assert_allclose(out[2]["returns"], out[1]["returns"], rtol=1e-4, atol=1e-5)
+
+
+class _MaskedEnv(_SeedLengthEnv):
+    """With a GT mask and its parts map (four random parts per frame) for mask-model methods."""
+
+    def _obs(self):
+        obs = super()._obs()
+        obs["parts"] = self.rng.integers(0, 5, (64, 64)).astype(np.int32)   # 0 = background
+        obs["mask"] = obs["parts"] > 0
+        return obs
+
+
+def test_random_mask_corruption_is_per_episode_in_evaluation():
+    """As Input acts on the image masked by a random corruption of the GT mask: each eval
+    episode draws its corruption from its own seed, so lockstep matches sequential, and the
+    training stream of the shared mask source is left where it was."""
+    from sd.masks import load_mask_source, make_obs_hook
+
+    cfg = make_config(size="tiny")
+    agent = Agent(cfg.agent, load_method("as-input@corrupt-drop0.5"), 2, seed=0)
+    hook = make_obs_hook(load_mask_source("corrupt-drop0.5", seed=0))
+    before = hook.state_dict()
+    seeds = [21, 22, 23, 24]
+    out = {}
+    for n_envs in (1, 3):
+        drivers = [Driver(_MaskedEnv(), hook, episode_hook_state=True) for _ in range(n_envs)]
+        out[n_envs] = evaluate(agent, drivers, len(seeds), seeds, "mode")
+    assert out[3]["ious"] == out[1]["ious"]
+    assert len(set(out[1]["ious"])) == len(seeds)          # the corruption is random per episode
+    np.testing.assert_allclose(out[3]["returns"], out[1]["returns"], rtol=1e-5, atol=1e-6)
+    assert hook.state_dict() == before
+    # a training driver (no episode state) advances the shared stream
+    train = Driver(_MaskedEnv(), hook)
+    train.reset(21)
+    train.step(np.zeros(2, np.float32))
+    assert hook.state_dict() != before

@@ -1,0 +1,177 @@
+"""scripts/peer_dreamerv3_torch.py without the peer checkout: its metrics.jsonl -> eval.jsonl
+converter on a hand-made log, and our config -> the peer's config keys."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sd.agent.config import make_config
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = Path(__file__).resolve().parent / "data" / "peer"
+
+
+def _load_script():
+    spec = importlib.util.spec_from_file_location("peer_dreamerv3_torch", ROOT / "scripts" / "peer_dreamerv3_torch.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+peer = _load_script()
+
+
+def _row(step, mean, returns, length):
+    return {"step": step, "return_mean": mean, "returns": returns, "length_mean": length,
+            "iou_mean": None, "ious": None}
+
+
+def test_convert_hand_made_log():
+    # Evaluations only; the resumed run's re-evaluation at 2000 replaces the first one
+    # there; the half-written last line (no newline) is left out.
+    assert not (DATA / "metrics.jsonl").read_text().endswith("\n")
+    assert peer.convert(DATA / "metrics.jsonl") == [
+        _row(1000, 5.5515472032038815, [5.5515472032038815], 500.0),
+        _row(2000, 13.75, [13.75], 480.5),
+        _row(3000, 31.0, [31.0], 500.0),
+    ]
+
+
+def test_convert_resume_drops_later_rows(tmp_path):
+    log = tmp_path / "metrics.jsonl"
+    rows = [{"step": 1000, "eval_return": 1.0, "eval_length": 500.0, "eval_episodes": 1.0},
+            {"step": 3000, "eval_return": 3.0, "eval_length": 500.0, "eval_episodes": 1.0},
+            {"step": 2000, "eval_return": 2.5, "eval_length": 500.0, "eval_episodes": 1.0}]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert [(r["step"], r["return_mean"]) for r in peer.convert(log)] == [(1000, 1.0), (2000, 2.5)]
+
+
+def test_convert_bad_middle_line_is_an_error(tmp_path):
+    log = tmp_path / "metrics.jsonl"
+    log.write_text('{"step": 0, "eval_return": 1.0}\n{"step": 10, "eval_\n{"step": 20}\n')
+    with pytest.raises(ValueError, match=r"metrics.jsonl:2: not JSON"):
+        peer.convert(log)
+
+
+def _episode(folder: Path, stamp: str, uid: str, rewards, mtime: int) -> None:
+    rewards = np.asarray([0.0, *rewards], np.float32)      # first entry: the reset transition
+    path = folder / f"{stamp}-{uid}-{len(rewards)}.npz"
+    np.savez_compressed(path, reward=rewards, is_first=np.eye(1, len(rewards), dtype=bool)[0])
+    os.utime(path, ns=(mtime, mtime))
+
+
+def test_convert_per_episode_returns_from_eval_episodes(tmp_path):
+    log, eval_dir = tmp_path / "metrics.jsonl", tmp_path / "eval_eps"
+    eval_dir.mkdir()
+    # eval at 1000: episodes 1.0 and 3.0; then an evaluation cut off by a crash (4.0, no
+    # row); eval at 2000: 5.0 and 7.0, the second reset in the same second as the first
+    # (its uuid sorts first: modification time orders them); eval at 3000: no files.
+    _episode(eval_dir, "20260101T000001", "bb", [0.5, 0.5], 1)
+    _episode(eval_dir, "20260101T000002", "aa", [3.0], 2)
+    _episode(eval_dir, "20260101T000100", "cc", [4.0], 3)
+    _episode(eval_dir, "20260101T000200", "ff", [5.0], 4)
+    _episode(eval_dir, "20260101T000200", "ee", [7.0], 5)
+    rows = [{"step": 1000, "eval_return": 2.0, "eval_length": 1.5, "eval_episodes": 2.0},
+            {"step": 2000, "eval_return": 6.0, "eval_length": 1.0, "eval_episodes": 2.0},
+            {"step": 3000, "eval_return": 9.0, "eval_length": 1.0, "eval_episodes": 2.0}]
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert peer.convert(log, eval_dir) == [_row(1000, 2.0, [1.0, 3.0], 1.5),
+                                           _row(2000, 6.0, [5.0, 7.0], 1.0),
+                                           _row(3000, 9.0, [9.0], 1.0)]
+
+
+def test_convert_only_writes_eval_jsonl(tmp_path):
+    logdir = tmp_path / "run" / peer.LOGDIR
+    logdir.mkdir(parents=True)
+    (logdir / "metrics.jsonl").write_bytes((DATA / "metrics.jsonl").read_bytes())
+    assert peer.main(["--out", str(tmp_path / "run"), "--convert-only"]) == 0
+    rows = [json.loads(line) for line in (tmp_path / "run" / "eval.jsonl").read_text().splitlines()]
+    assert [(r["step"], r["return_mean"]) for r in rows] == [(1000, 5.5515472032038815), (2000, 13.75), (3000, 31.0)]
+    assert not (tmp_path / "run" / "done").exists()
+
+
+@pytest.mark.parametrize("ours, theirs", [
+    ("dmc/cheetah-run", "dmc_cheetah_run"),
+    ("dmc/cartpole-swingup-sparse", "dmc_cartpole_swingup_sparse"),
+    ("dmc/ball_in_cup-catch", "dmc_cup_catch"),
+])
+def test_peer_task(ours, theirs):
+    assert peer.peer_task(ours) == theirs
+
+
+def test_peer_task_rejects_other_suites():
+    with pytest.raises(peer.UsageError, match="only DeepMind Control"):
+        peer.peer_task("metaworld/reach")
+
+
+def test_config_mapping_hand_written_case():
+    cfg = make_config(size="tiny", sets=["agent.batch_size=4", "agent.batch_length=16",
+                                         "agent.model_lr=2e-4", "agent.horizon=100",
+                                         "episode_limit=100", "agent.bins=101"],
+                      steps=2000, prefill=1001, eval_every=1000, eval_episodes=1, train_ratio=64,
+                      seed=3, task="dmc/cheetah-run")
+    overrides, mapping, notes = peer.peer_overrides(cfg, make_config(size="tiny"), "dmc/cheetah-run")
+    assert overrides == {
+        "task": "dmc_cheetah_run",
+        "dyn_deter": 64, "dyn_hidden": 64, "units": 64, "dyn_stoch": 8, "dyn_discrete": 8,
+        "actor": {"layers": 1}, "critic": {"layers": 1}, "reward_head": {"layers": 1},
+        "cont_head": {"layers": 1},
+        "encoder": {"cnn_depth": 8}, "decoder": {"cnn_depth": 8}, "size": [64, 64],
+        "batch_size": 4, "batch_length": 16, "train_ratio": 64.0,
+        "prefill": 501,              # policy steps: ceil(1001 frames / action repeat 2)
+        "steps": 2000, "eval_every": 1000, "eval_episode_num": 1, "action_repeat": 2,
+        "time_limit": 200,           # 100 decisions x 2 frames
+        "log_every": 1000, "dataset_size": 1_000_000, "seed": 3, "device": "cpu",
+        "model_lr": 2e-4, "discount": 0.99,     # set away from our defaults: passed
+        "envs": 1, "parallel": False, "compile": False, "precision": 32,
+        "video_pred_log": False, "deterministic_run": False,
+    }
+    assert "agent.units=64 -> dyn_hidden=64, units=64" in mapping
+    assert "prefill=1001 -> prefill=501" in mapping
+    assert any(n.startswith("agent.bins=101 has no peer counterpart") for n in notes)
+    assert not any("agent.deter" in n for n in notes)
+
+
+def test_config_mapping_default_recipe_is_left_to_the_peer():
+    cfg = make_config(size="s")
+    overrides, _, notes = peer.peer_overrides(cfg, make_config(size="s"), "dmc/walker-run")
+    assert not {"model_lr", "discount", "kl_free", "unimix_ratio"} & set(overrides)
+    assert overrides["time_limit"] == 1000 and overrides["prefill"] == 1250
+    assert not any("no peer counterpart" in n for n in notes)
+
+
+def test_profile_then_flags(tmp_path):
+    args = peer.build_parser().parse_args(
+        ["--profile", str(DATA / "profile.yaml"), "--task", "dmc/cheetah-run", "--seed", "2",
+         "--eval-every", "3000", "--set", "agent.units=48", "--out", str(tmp_path)])
+    cfg, default_cfg, _ = peer.resolve_ours(args)
+    assert (cfg.size, cfg.steps, cfg.prefill, cfg.train_ratio, cfg.eval_every, cfg.eval_episodes,
+            cfg.seed, cfg.threads) == ("tiny", 6000, 1000, 32.0, 3000, 4, 2, 1)
+    assert (cfg.agent.batch_size, cfg.agent.batch_length, cfg.agent.deter, cfg.agent.units,
+            cfg.agent.stoch) == (8, 32, 96, 48, 8)
+    assert default_cfg.agent.deter == 64
+
+
+def test_missing_profile_names_the_file(tmp_path):
+    args = peer.build_parser().parse_args(["--profile", "no-such-profile", "--out", str(tmp_path)])
+    with pytest.raises(peer.UsageError, match="no-such-profile.yaml not found"):
+        peer.resolve_ours(args)
+
+
+def test_peer_config_merges_onto_its_sections(tmp_path):
+    cfg = make_config(size="tiny", steps=2000, prefill=1000)
+    overrides, _, _ = peer.peer_overrides(cfg, make_config(size="tiny"), "dmc/cheetah-run")
+    config = peer.peer_config(DATA, overrides, tmp_path / "logdir")
+    assert config["actor"] == {"layers": 1, "dist": "normal", "entropy": 3e-4, "lr": 3e-5,
+                               "eps": 1e-5, "grad_clip": 100.0}
+    assert config["encoder"] == {"mlp_keys": "$^", "cnn_keys": "image", "cnn_depth": 8,
+                                 "kernel_size": 4, "minres": 4}
+    assert (config["envs"], config["model_lr"], config["pretrain"], config["logdir"]) == \
+        (1, 1e-4, 100, str(tmp_path / "logdir"))
+    with pytest.raises(peer.UsageError, match="not_a_key"):
+        peer.peer_config(DATA, {**overrides, "not_a_key": 1}, tmp_path)
