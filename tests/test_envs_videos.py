@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from sd.envs import videos
+from sd.envs import video_sources, videos
 from sd.envs.builtin_videos import builtin_clips, pan_frames
 from sd.errors import UserError
 
@@ -44,7 +44,7 @@ def test_builtin_train_and_test_share_no_video():
 
 
 def test_builtin_clips_decode_to_moving_natural_frames():
-    library = videos.open_library(None, "test", 32)
+    library = video_sources.open_library(None, "test", 32)
     for i in range(len(library)):
         frames = library.frames(i)
         assert frames.dtype == np.uint8 and frames.shape[1:] == (32, 32, 3)
@@ -82,7 +82,7 @@ def test_folder_source_splits_and_decodes_real_files(tmp_path):
     assert split["train"] and split["test"]
     assert not set(split["train"]) & set(split["test"])
     assert len(split["train"]) + len(split["test"]) == 6
-    library = videos.open_library(tmp_path, "train", 16)
+    library = video_sources.open_library(tmp_path, "train", 16)
     frames = library.frames(0)
     assert frames.shape == (12, 16, 16, 3)
     assert frames[..., 0].max() > 150                    # the red bar survived decoding
@@ -95,19 +95,19 @@ def test_folder_with_train_test_subfolders(tmp_path):
     write_video(tmp_path / "train" / "a.mp4")
     write_video(tmp_path / "train" / "b.mp4")
     write_video(tmp_path / "test" / "c.mp4")
-    assert videos.open_library(tmp_path, "train", 16).ids == ["train/a.mp4", "train/b.mp4"]
-    assert videos.open_library(tmp_path, "test", 16).ids == ["test/c.mp4"]
+    assert video_sources.open_library(tmp_path, "train", 16).ids == ["train/a.mp4", "train/b.mp4"]
+    assert video_sources.open_library(tmp_path, "test", 16).ids == ["test/c.mp4"]
 
 
 def test_folder_errors_are_user_errors(tmp_path):
     with pytest.raises(UserError, match="not found"):
-        videos.open_library(tmp_path / "missing", "train", 16)
+        video_sources.open_library(tmp_path / "missing", "train", 16)
     write_video(tmp_path / "only.mp4")
     with pytest.raises(UserError, match="at least 2"):
-        videos.open_library(tmp_path, "train", 16)
+        video_sources.open_library(tmp_path, "train", 16)
     (tmp_path / "broken.mp4").write_bytes(b"not really a video")
-    library = videos.open_library(tmp_path, "train", 16)
-    library_test = videos.open_library(tmp_path, "test", 16)
+    library = video_sources.open_library(tmp_path, "train", 16)
+    library_test = video_sources.open_library(tmp_path, "test", 16)
     broken = [lib for lib in (library, library_test) if "broken.mp4" in lib.ids][0]
     with pytest.raises(UserError, match="broken.mp4"):
         broken.frames(broken.ids.index("broken.mp4"))
@@ -142,7 +142,7 @@ def test_env_resets_never_redecode_and_use_only_their_split(tmp_path, monkeypatc
     original = videos.decode_video
     monkeypatch.setattr(videos, "decode_video",
                         lambda path, size, **kw: decoded.append(path) or original(path, size))
-    test_ids = set(videos.open_library(tmp_path, "test", 64).ids)
+    test_ids = set(video_sources.open_library(tmp_path, "test", 64).ids)
     env = sd.envs.make("dmc/cartpole-swingup", split="test", videos=str(tmp_path),
                        render_quality="fast", with_mask=False)
     try:

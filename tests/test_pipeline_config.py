@@ -74,18 +74,18 @@ def exp(**experiment):
 
 
 @pytest.mark.parametrize("config, message", [
-    ({"profile": "quik"}, "unknown study profile 'quik'; valid: cartpole-sd, paper, quick, smoke"),
+    ({"profile": "quik"}, "unknown study profile 'quik'; valid: cartpole-sd, learn-check, paper, quick, smoke"),
     (exp(tasks=["dmc/cheetah-runn"]), "experiments.dmc.tasks: unknown task 'dmc/cheetah-runn'; valid: dmc/cartpole-swingup,"),
     (exp(methods=["sd-aprox"]), "experiments.dmc.methods: unknown method 'sd-aprox'; valid: as-input, dreamer,"),
     (exp(methods=["sd-gt@persam-1"]), "'sd-gt@persam-1' is not valid"),
     (exp(methods=["sd-approx@persam-2"]), "PerSAM is one-shot"),
     (exp(methods=["sd-approx@sam-1"]), "unknown mask model 'sam-1'"),
     (exp(run={"stepz": 10}), "at experiments.dmc.run: unknown key 'stepz'; valid: device, eval_episodes, eval_every,"),
-    (exp(run={"size": "xl"}), "at experiments.dmc.run.size: bad value 'xl'; valid: tiny, xs, s"),
+    (exp(run={"size": "xl"}), "at experiments.dmc.run.size: bad value 'xl'; valid: tiny, cpu, xs, s, m"),
     ({"profile": "quick", "seedz": [0]}, "at top level: unknown key 'seedz'; valid: analysis, baselines,"),
     ({"profile": "quick", "seeds": [0, "one"]}, "at seeds.1: 'one' is not of type 'integer'"),
     ({"profile": "quick", "masks": {"seed": "runs"}}, "at masks.seed: bad value 'runs'; valid: integer >= 0 or 'run'"),
-    ({"profile": "quick", "baselines": ["tia"]}, "unknown baseline 'tia'; valid (folders under baselines/ with a rules.smk): random"),
+    ({"profile": "quick", "baselines": ["tia"]}, "unknown baseline 'tia'; valid (folders under baselines/ with a rules.smk): dreamerv3-torch, random"),
     ({"profile": "quick", "figures": {"x": {"kind": "curve", "experiments": ["dmc"]}}},
      "at figures.x.kind: bad value 'curve'; valid: curves, iou-vs-return,"),
     ({"profile": "quick", "figures": {"x": {"kind": "curves", "experiments": ["dmcc"]}}},

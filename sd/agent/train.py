@@ -160,185 +160,251 @@ def setup_torch(cfg: RunConfig) -> int:
     return threads
 
 
+@dataclass
+class Every:
+    """A clock: fires once when `step` reaches `next`, then moves `next` past `step` by
+    whole periods (a slow stretch never fires it twice). `next` is checkpointed."""
+    period: int
+    next: int = 0
+
+    def __call__(self, step: int) -> bool:
+        if step < self.next:
+            return False
+        self.next += self.period * ((step - self.next) // self.period + 1)
+        return True
+
+
+@dataclass
+class UpdateSchedule:
+    """DreamerV3's train ratio: once `start` agent steps of prefill are in, `ratio` replayed
+    steps per agent step, i.e. ratio / batch_steps updates per decision (batch_steps = B x T)."""
+    ratio: float
+    batch_steps: int
+    start: int
+
+    def due(self, decisions: int, done: int) -> int:
+        """Updates owed after `decisions` agent steps when `done` have been made."""
+        return max(0, int((decisions - self.start) * self.ratio / self.batch_steps) - done)
+
+
+@dataclass
+class Episode:
+    """The training episode in progress."""
+    obs: dict
+    state: tuple                 # the agent's recurrent state (h, z, previous action)
+    first: bool = True           # the next transition opens the episode (replay is_first)
+    acted: bool = False          # the agent has acted in it (its first act resets the state)
+    reward: float = 0.0          # reward of the last step, stored with the next transition
+
+
 def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
     """Train one run into cfg.out; resume it if a checkpoint exists; no-op if done."""
     out = Path(cfg.out)
     if (out / "done").exists():
         _check_finished_run(out, cfg)
         return json.loads((out / "done").read_text())
-    spec = load_method(cfg.method)
-    import sd.envs
-    if cfg.task not in sd.envs.TASKS:
-        raise unknown("task", cfg.task, sd.envs.TASKS)
-    ckpt_dir = out / "ckpt"
-    ckpt_path = ckpt_dir / "latest.pt"
-    ckpt = load_checkpoint(ckpt_path) if ckpt_path.exists() else None
-    if ckpt is not None:
-        shown = _config_changes(ckpt["config"], to_dict(cfg))
-        if shown:
-            raise UserError(f"checkpoint {ckpt_path} is from another config ({shown}); "
-                            f"use another --out or delete {out} to start over")
-    out.mkdir(parents=True, exist_ok=True)
-    threads = setup_torch(cfg)
-    if ckpt is None:
-        shutil.rmtree(ckpt_dir, ignore_errors=True)
-
-    obs_hook = obs_hook_factory(cfg, spec) if obs_hook_factory else None
-    train_env = make_env(cfg, spec, "train", cfg.seed)
-    driver = Driver(train_env, obs_hook, cfg.episode_limit)
-    eval_drivers: list[Driver] = []
-    action_dim = int(train_env.action_space.shape[0])
-    agent = Agent(cfg.agent, spec, action_dim, cfg.device, cfg.seed)
-    replay = Replay(cfg.replay_capacity, cfg.replay_chunk, ckpt_dir / "replay", cfg.seed)
-    np_rng = np.random.default_rng(cfg.seed)         # prefill actions
-    averager, ep_stats, c = Averager(), Averager(), Counters()
-    if ckpt is not None:
-        agent.load_full_state(ckpt["agent"])
-        try:
-            replay.load_state_dict(ckpt["replay"])
-        except (OSError, ValueError, KeyError) as exc:
-            raise UserError(f"corrupt replay in {ckpt_dir / 'replay'} ({exc}); "
-                            f"delete {out} to start the run over") from None
-        np_rng.bit_generator.state = ckpt["np_rng"]
-        averager.load_state_dict(ckpt["averager"])
-        ep_stats.load_state_dict(ckpt["ep_stats"])
-        c = Counters(**ckpt["counters"])
-        # a random mask source (corrupt-drop*, flicker*) draws on from where it was
-        hook_state = ckpt.get("obs_hook")
-        if hook_state is not None or hasattr(obs_hook, "load_state_dict"):
-            if hook_state is None or not hasattr(obs_hook, "load_state_dict"):
-                raise UserError(f"checkpoint {ckpt_path} does not match this run's mask source; "
-                                f"delete {out} to start the run over")
-            obs_hook.load_state_dict(hook_state)
-        set_global_rng_state(ckpt["global_rng"])
-    else:
-        c.next_log = cfg.log_every
-
-    resolved = {**to_dict(cfg), "method_spec": spec.to_dict(), "env": train_env.spec_info,
-                "derived": {"discount": cfg.agent.discount, "action_dim": action_dim,
-                            "updates_per_env_step": cfg.train_ratio / (cfg.agent.batch_size * cfg.agent.batch_length) / cfg.action_repeat,
-                            "torch_threads": threads}}
-    atomic_write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
-    prov = provenance(cfg.device, threads)
-    old_prov = out / "provenance.json"
-    if ckpt is not None and old_prov.exists():
-        first = json.loads(old_prov.read_text())
-        prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "from_step": c.step}]}
-    atomic_write_text(old_prov, json.dumps(prov, indent=1))
-    log = RunLog(out, ckpt["log_offsets"] if ckpt else None, purge_step=c.step if ckpt else None)
-
+    run = Run(cfg, obs_hook_factory)                   # built fresh or restored from ckpt/
+    c, clock, agent, replay = run.counters, run.clocks, run.agent, run.replay
     B, T = cfg.agent.batch_size, cfg.agent.batch_length
-    prefill_decisions = math.ceil(cfg.prefill / cfg.action_repeat)
-    keys = None
-    start_time = time.time()
-    interval = {"time": time.time(), "step": c.step, "updates": c.updates}
-    bar = _progress(cfg, c.step)
+    schedule = UpdateSchedule(cfg.train_ratio, B * T, math.ceil(cfg.prefill / cfg.action_repeat))
+    episode = None
+    try:
+        while c.step < cfg.steps:
+            if episode is None:                        # between episodes: evaluate, save, reset
+                if clock["eval"](c.step):
+                    run.evaluate()
+                if c.step > 0 and clock["ckpt"](c.step):
+                    run.save_checkpoint()
+                episode = run.start_episode()
+            if c.step < cfg.prefill:                   # uniform random actions first
+                action = run.np_rng.uniform(-1, 1, run.action_dim).astype(np.float32)
+            else:
+                action, episode.state = agent.act(episode.obs, episode.state, not episode.acted)
+                episode.acted = True
+            replay.add(run.transition(episode.obs, action, episode.reward, first=episode.first))
+            episode.obs, episode.reward, last, terminal = run.driver.step(action)
+            episode.first = False
+            c.step += cfg.action_repeat
+            c.decisions += 1
+            run.progress(cfg.action_repeat)
+            if last:
+                replay.add(run.transition(episode.obs, np.zeros(run.action_dim, np.float32),
+                                          episode.reward, last=True, terminal=terminal))
+                run.ep_stats.add({"return": run.driver.episode_return,
+                                  "length": run.driver.episode_length})
+                episode = None
+            if c.step >= cfg.prefill and len(replay) >= T:
+                for _ in range(schedule.due(c.decisions, c.updates)):
+                    run.averager.add(agent.update(replay.sample(B, T)))
+                    c.updates += 1
+            if clock["log"](c.step):
+                run.write_log_row()
+        if c.last_eval_step != c.step:                 # the final evaluation and log row
+            run.evaluate()
+        if c.last_log_step != c.step:
+            run.write_log_row()
+        return _finish(cfg, out, agent, run.log, c, run.start_time)
+    finally:
+        run.close()
 
-    def run_eval():
-        # cfg.eval_envs test envs step in lockstep (one batched policy call per step);
-        # each episode's result is the same for any number of them (driver.evaluate)
-        if not eval_drivers:
+
+class Run:
+    """Everything a training run holds between loop steps, built fresh or restored from its
+    checkpoint: models, replay, drivers, logs, counters and clocks, and what the loop does
+    at its checkpoints in time (evaluate, write a metrics row, save, start an episode)."""
+
+    def __init__(self, cfg: RunConfig, obs_hook_factory):
+        self.cfg, out = cfg, Path(cfg.out)
+        self.out, self.spec = out, load_method(cfg.method)
+        import sd.envs
+        if cfg.task not in sd.envs.TASKS:
+            raise unknown("task", cfg.task, sd.envs.TASKS)
+        self.ckpt_dir = out / "ckpt"
+        self.ckpt_path = self.ckpt_dir / "latest.pt"
+        ckpt = load_checkpoint(self.ckpt_path) if self.ckpt_path.exists() else None
+        if ckpt is not None:
+            shown = _config_changes(ckpt["config"], to_dict(cfg))
+            if shown:
+                raise UserError(f"checkpoint {self.ckpt_path} is from another config ({shown}); "
+                                f"use another --out or delete {out} to start over")
+        out.mkdir(parents=True, exist_ok=True)
+        self.threads = setup_torch(cfg)
+        if ckpt is None:
+            shutil.rmtree(self.ckpt_dir, ignore_errors=True)
+        self.obs_hook = obs_hook_factory(cfg, self.spec) if obs_hook_factory else None
+        self.driver = Driver(make_env(cfg, self.spec, "train", cfg.seed), self.obs_hook, cfg.episode_limit)
+        self.eval_drivers: list[Driver] = []           # made at the first evaluation
+        self.action_dim = int(self.driver.env.action_space.shape[0])
+        self.agent = Agent(cfg.agent, self.spec, self.action_dim, cfg.device, cfg.seed)
+        self.replay = Replay(cfg.replay_capacity, cfg.replay_chunk, self.ckpt_dir / "replay", cfg.seed)
+        self.np_rng = np.random.default_rng(cfg.seed)  # prefill actions
+        self.averager, self.ep_stats, self.counters = Averager(), Averager(), Counters()
+        if ckpt is not None:
+            self._restore(ckpt)
+        else:
+            self.counters.next_log = cfg.log_every
+        c = self.counters
+        self.clocks = {"eval": Every(cfg.eval_every, c.next_eval), "log": Every(cfg.log_every, c.next_log),
+                       "ckpt": Every(cfg.ckpt_every, c.next_ckpt)}
+        self._write_config_and_provenance(resumed=ckpt is not None)
+        self.log = RunLog(out, ckpt["log_offsets"] if ckpt else None, purge_step=c.step if ckpt else None)
+        self.keys = None                               # replay keys, from the first observation
+        self.start_time = time.time()
+        self.interval = {"time": time.time(), "step": c.step, "updates": c.updates}
+        self.bar = _progress(cfg, c.step)
+
+    def _restore(self, ckpt: dict) -> None:
+        self.agent.load_full_state(ckpt["agent"])
+        try:
+            self.replay.load_state_dict(ckpt["replay"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise UserError(f"corrupt replay in {self.ckpt_dir / 'replay'} ({exc}); "
+                            f"delete {self.out} to start the run over") from None
+        self.np_rng.bit_generator.state = ckpt["np_rng"]
+        self.averager.load_state_dict(ckpt["averager"])
+        self.ep_stats.load_state_dict(ckpt["ep_stats"])
+        self.counters = Counters(**ckpt["counters"])
+        # a random mask source (corrupt-drop*, flicker*) draws on from where it was
+        hook_state, hook = ckpt.get("obs_hook"), self.obs_hook
+        if hook_state is not None or hasattr(hook, "load_state_dict"):
+            if hook_state is None or not hasattr(hook, "load_state_dict"):
+                raise UserError(f"checkpoint {self.ckpt_path} does not match this run's mask source; "
+                                f"delete {self.out} to start the run over")
+            hook.load_state_dict(hook_state)
+        set_global_rng_state(ckpt["global_rng"])
+
+    def _write_config_and_provenance(self, resumed: bool) -> None:
+        cfg = self.cfg
+        resolved = {**to_dict(cfg), "method_spec": self.spec.to_dict(), "env": self.driver.env.spec_info,
+                    "derived": {"discount": cfg.agent.discount, "action_dim": self.action_dim,
+                                "updates_per_env_step": cfg.train_ratio / (cfg.agent.batch_size * cfg.agent.batch_length) / cfg.action_repeat,
+                                "torch_threads": self.threads}}
+        atomic_write_text(self.out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+        prov = provenance(cfg.device, self.threads)
+        path = self.out / "provenance.json"
+        if resumed and path.exists():
+            first = json.loads(path.read_text())
+            prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "from_step": self.counters.step}]}
+        atomic_write_text(path, json.dumps(prov, indent=1))
+
+    # --- what the loop calls ------------------------------------------------------------
+    def start_episode(self) -> Episode:
+        c = self.counters
+        obs = self.driver.reset(episode_seed(self.cfg.seed, "train", c.episodes))
+        self.keys = self.keys or replay_keys(self.spec, obs)
+        c.episodes += 1
+        return Episode(obs, self.agent.initial_state())
+
+    def transition(self, obs, action, reward, first=False, last=False, terminal=False) -> dict:
+        return _transition(obs, self.keys, action, reward, first, last, terminal)
+
+    def progress(self, steps: int) -> None:
+        if self.bar is not None:
+            self.bar.update(steps)
+
+    def evaluate(self) -> None:
+        """cfg.eval_episodes episodes on test-split envs, cfg.eval_envs of them in lockstep
+        (one batched policy call per step); each episode's result is the same for any number
+        of envs (driver.evaluate). Then a qualitative PNG from the latest replay."""
+        cfg, c = self.cfg, self.counters
+        if not self.eval_drivers:
             for _ in range(min(cfg.eval_envs or DEFAULT_EVAL_ENVS, cfg.eval_episodes)):
-                eval_drivers.append(Driver(make_env(cfg, spec, "test", cfg.seed + 10_000),
-                                           obs_hook, cfg.episode_limit, episode_hook_state=True))
+                self.eval_drivers.append(Driver(make_env(cfg, self.spec, "test", cfg.seed + 10_000),
+                                                self.obs_hook, cfg.episode_limit, episode_hook_state=True))
         seeds = [episode_seed(cfg.seed, "eval", c.evals, e) for e in range(cfg.eval_episodes)]
-        gen = torch.Generator(agent.device).manual_seed(episode_seed(cfg.seed, "eval", c.evals, 1_000_000))
-        with _eval_progress(cfg, c.step, bar) as progress:
-            result = evaluate(agent, eval_drivers, cfg.eval_episodes, seeds, cfg.eval_policy, gen,
-                              progress)
-        log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
-        if len(replay) >= 2:
-            dump_qualitative(agent, replay, out / "qual" / f"step{c.step:08d}.png", c.step)
+        gen = torch.Generator(self.agent.device).manual_seed(episode_seed(cfg.seed, "eval", c.evals, 1_000_000))
+        with _eval_progress(cfg, c.step, self.bar) as progress:
+            result = evaluate(self.agent, self.eval_drivers, cfg.eval_episodes, seeds, cfg.eval_policy,
+                              gen, progress)
+        self.log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
+        if len(self.replay) >= 2:
+            dump_qualitative(self.agent, self.replay, self.out / "qual" / f"step{c.step:08d}.png", c.step)
         c.evals += 1
         c.last_eval_step = c.step
 
-    def write_log_row():
-        now = time.time()
-        dt = max(now - interval["time"], 1e-9)
-        row = {"step": c.step, "updates": c.updates, "episodes": c.episodes, **averager.result(),
-               **{f"train/{k}": v for k, v in ep_stats.result().items()},
-               "fps": (c.step - interval["step"]) / dt, "ups": (c.updates - interval["updates"]) / dt,
-               "time": c.wall + now - start_time}
-        log.write("metrics.jsonl", row, c.step)
+    def write_log_row(self) -> None:
+        c, now = self.counters, time.time()
+        dt = max(now - self.interval["time"], 1e-9)
+        row = {"step": c.step, "updates": c.updates, "episodes": c.episodes, **self.averager.result(),
+               **{f"train/{k}": v for k, v in self.ep_stats.result().items()},
+               "fps": (c.step - self.interval["step"]) / dt,
+               "ups": (c.updates - self.interval["updates"]) / dt,
+               "time": c.wall + now - self.start_time}
+        self.log.write("metrics.jsonl", row, c.step)
         c.last_log_step = c.step
-        interval.update(time=now, step=c.step, updates=c.updates)
-        if bar is not None:
-            bar.set_postfix(fps=f"{row['fps']:.1f}", ups=f"{row['ups']:.2f}", refresh=False)
+        self.interval.update(time=now, step=c.step, updates=c.updates)
+        if self.bar is not None:
+            self.bar.set_postfix(fps=f"{row['fps']:.1f}", ups=f"{row['ups']:.2f}", refresh=False)
 
-    def save_checkpoint():
+    def save_checkpoint(self) -> None:
+        c = self.counters
         kill_at = os.environ.get(KILL_AT_STEP_ENV)
         if kill_at and c.step >= int(kill_at):
             os.kill(os.getpid(), signal.SIGKILL)          # test hook, see KILL_AT_STEP_ENV
-        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        c.next_eval, c.next_log, c.next_ckpt = (self.clocks[k].next for k in ("eval", "log", "ckpt"))
         # Every random state that shapes the rest of the run: the agent's generators (in
         # full_state), replay sampling, prefill actions, the mask source (e.g. a random
         # corruption), the process-wide generators. Env episodes (simulator and video
         # choice) are reseeded from their index at every reset, so they need none.
-        state = {"version": CKPT_VERSION, "config": to_dict(cfg), "counters": asdict(c),
-                 "agent": agent.full_state(), "replay": replay.state_dict(),
-                 "np_rng": np_rng.bit_generator.state, "averager": averager.state_dict(),
-                 "ep_stats": ep_stats.state_dict(),
-                 "obs_hook": obs_hook.state_dict() if hasattr(obs_hook, "state_dict") else None,
+        hook = self.obs_hook
+        state = {"version": CKPT_VERSION, "config": to_dict(self.cfg), "counters": asdict(c),
+                 "agent": self.agent.full_state(), "replay": self.replay.state_dict(),
+                 "np_rng": self.np_rng.bit_generator.state, "averager": self.averager.state_dict(),
+                 "ep_stats": self.ep_stats.state_dict(),
+                 "obs_hook": hook.state_dict() if hasattr(hook, "state_dict") else None,
                  "global_rng": global_rng_state(),
-                 "log_offsets": log.offsets()}
-        state["counters"]["wall"] = c.wall + time.time() - start_time
-        atomic_write(ckpt_path, lambda f: torch.save(state, f))
+                 "log_offsets": self.log.offsets()}
+        state["counters"]["wall"] = c.wall + time.time() - self.start_time
+        atomic_write(self.ckpt_path, lambda f: torch.save(state, f))
 
-    need_reset, obs, agent_state, first, agent_first = True, None, None, True, True
-    reward = 0.0
-    try:
-        while c.step < cfg.steps:
-            if need_reset:
-                if c.step >= c.next_eval:
-                    run_eval()
-                    while c.next_eval <= c.step:
-                        c.next_eval += cfg.eval_every
-                if c.step >= c.next_ckpt and c.step > 0:
-                    save_checkpoint()
-                    while c.next_ckpt <= c.step:
-                        c.next_ckpt += cfg.ckpt_every
-                obs = driver.reset(episode_seed(cfg.seed, "train", c.episodes))
-                keys = keys or replay_keys(spec, obs)
-                c.episodes += 1
-                agent_state, first, agent_first, reward, need_reset = agent.initial_state(), True, True, 0.0, False
-            if c.step < cfg.prefill:
-                action = np_rng.uniform(-1, 1, action_dim).astype(np.float32)
-            else:
-                action, agent_state = agent.act(obs, agent_state, agent_first)
-                agent_first = False
-            replay.add(_transition(obs, keys, action, reward, first, False, False))
-            obs, reward, last, terminal = driver.step(action)
-            first = False
-            c.step += cfg.action_repeat
-            c.decisions += 1
-            if bar is not None:
-                bar.update(cfg.action_repeat)
-            if last:
-                replay.add(_transition(obs, keys, np.zeros(action_dim, np.float32), reward, False, True, terminal))
-                ep_stats.add({"return": driver.episode_return, "length": driver.episode_length})
-                need_reset = True
-            if c.step >= cfg.prefill and len(replay) >= T:
-                target = int((c.decisions - prefill_decisions) * cfg.train_ratio / (B * T))
-                while c.updates < target:
-                    averager.add(agent.update(replay.sample(B, T)))
-                    c.updates += 1
-            if c.step >= c.next_log:
-                write_log_row()
-                while c.next_log <= c.step:
-                    c.next_log += cfg.log_every
-        if c.last_eval_step != c.step:
-            run_eval()
-        if c.last_log_step != c.step:
-            write_log_row()
-        summary = _finish(cfg, out, agent, log, c, start_time)
-    finally:
-        if bar is not None:
-            bar.close()
-        log.close()
-        train_env.close()
-        for d in eval_drivers:
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.log.close()
+        self.driver.env.close()
+        for d in self.eval_drivers:
             d.env.close()
-    return summary
 
 
 def _finish(cfg: RunConfig, out: Path, agent: Agent, log: RunLog, c: Counters, start_time) -> dict:

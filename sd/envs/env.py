@@ -28,7 +28,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sd.envs import distraction, relevance, render, sims, videos
+from sd.envs import distraction, relevance, render, sims, video_sources, videos
 from sd.envs.tasks import get_task
 from sd.errors import UserError, unknown
 
@@ -78,7 +78,7 @@ class SDEnv(gym.Env):
                 self._sim.model, height=image_size, width=image_size, camera=spec.camera,
                 quality=render_quality, orientation=spec.orientation)
             if self.distracted:
-                library = videos.open_library(videos_source, split, image_size)
+                library = video_sources.open_library(videos_source, split, image_size)
                 self._video = distraction.BackgroundVideo(library)
         except BaseException:
             self.close()

@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from sd.atomic import atomic_write
-from sd.errors import UserError, unknown
+from sd.errors import UserError
 
 SPLITS = ("train", "test")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".webm", ".mov", ".m4v", ".mpg", ".mpeg")
@@ -171,22 +171,3 @@ def folder_split(folder: Path) -> dict[str, list[Path]]:
     n_test = max(1, round(len(files) / 5))
     test = set(ranked[:n_test])
     return {"train": [p for p in files if p not in test], "test": sorted(test)}
-
-
-def open_library(videos: str | os.PathLike | None, split: str, size: int) -> VideoLibrary:
-    """videos: None for the builtin source, or a folder of video files."""
-    if split not in SPLITS:
-        raise unknown("split", split, SPLITS)
-    if videos is None:
-        from sd.envs.builtin_videos import builtin_clips
-        clips, description = builtin_clips(split)
-        return VideoLibrary(clips, description, size)
-    folder = Path(videos).expanduser()
-    if not folder.is_dir():
-        raise UserError(f"video folder not found: {folder}")
-    files = folder_split(folder)[split]
-    if not files:
-        raise UserError(f"video folder {folder} has no {split} videos")
-    clips = [_file_clip(p, p.relative_to(folder).as_posix()) for p in files]
-    return VideoLibrary(clips, f"folder:{folder.resolve()} ({split}: {len(clips)} videos)",
-                        size)

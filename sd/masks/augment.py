@@ -152,7 +152,7 @@ def distraction_frames(n: int, size: int, seed: int = 0, videos=None, split: str
     """(n, size, size, 3) uint8 frames drawn from the env's background videos of `split`
     (train: never the held-out test videos). videos: None = the offline builtin clips, or
     the folder the envs use (sd.envs.make(videos=...))."""
-    from sd.envs.videos import open_library
+    from sd.envs.video_sources import open_library
     library = open_library(videos, split, size)
     rng = np.random.default_rng(seed)
     clips = rng.integers(len(library), size=n)
