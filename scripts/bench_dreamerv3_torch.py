@@ -108,7 +108,8 @@ def main(argv=None) -> int:
         print(f"--repo {args.repo}: not a dreamerv3-torch checkout (needs dreamer.py and configs.yaml)",
               file=sys.stderr)
         return 2
-    import sd  # noqa: F401  before torch: its allocator and OpenMP settings, for both agents
+    from sd.runtime import configure_process
+    configure_process()            # before torch: our allocator and OpenMP settings, for both agents
     import torch
 
     warnings.filterwarnings("ignore", category=FutureWarning)   # their torch.cuda.amp calls

@@ -53,7 +53,8 @@ def main(argv=None) -> int:
     p.add_argument("--updates", type=int, default=100)
     p.add_argument("--device", default="cpu")
     args = p.parse_args(argv)
-    import sd  # noqa: F401  (before torch: allocator and OpenMP settings)
+    from sd.runtime import configure_process
+    configure_process()            # before torch: allocator and OpenMP settings
 
     hist = {prec: run(prec, args.size, args.updates, args.device) for prec in ("fp32", "bf16")}
     tail = max(1, args.updates // 5)

@@ -447,7 +447,8 @@ def child(config_path: Path) -> int:
     payload = json.loads(config_path.read_text())
     repo, config, threads = Path(payload["repo"]), payload["config"], payload["threads"]
     mujoco_gl = os.environ.get("MUJOCO_GL", "egl")
-    import sd  # noqa: F401  our allocator and OpenMP settings, as for our own runs
+    from sd.runtime import configure_process
+    configure_process()            # our allocator and OpenMP settings, as for our own runs
     import torch
     import warnings
 

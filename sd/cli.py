@@ -240,6 +240,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from sd.runtime import configure_process
+
+    configure_process()            # the measured process defaults (sd/runtime.py), before torch loads
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -8,7 +8,8 @@ op itself: `x * y` on 12.6M floats took 44 ms vs 16 ms with the settings below (
 with `torch.set_num_threads(1)`). Turning mmap off and never trimming the heap makes freed
 blocks reusable, as a caching allocator would; peak RSS is then kept for the process's life.
 
-`tune()` is called when `sd` is imported; set SD_MALLOC_TUNE=0 to leave glibc's defaults.
+`tune()` is called by the entry points (sd.runtime.configure_process); set SD_MALLOC_TUNE=0
+to leave glibc's defaults.
 """
 from __future__ import annotations
 

@@ -3,6 +3,13 @@ import os
 
 import pytest
 
+from sd.runtime import configure_process
+
+# What the entry points apply (sd/runtime.py), before any test module imports torch: the
+# tests run the suite's code as `sd train` runs it (OMP_WAIT_POLICY=PASSIVE matters on a
+# shared 2-core machine: spinning OpenMP threads make small ops wait for time slices).
+configure_process()
+
 LONG_TIMEOUT_ENV = "SD_TEST_LONG_TIMEOUT"
 
 

@@ -1,6 +1,6 @@
 """The tiny agent learns: on a small fixed dataset (a square moved by the actions, reward =
 its horizontal position), a few hundred updates cut the image and reward losses."""
-import sd.agent  # noqa: F401,I001  first: sets OMP_WAIT_POLICY before torch loads (see sd/agent/__init__.py)
+
 import numpy as np
 import torch
 

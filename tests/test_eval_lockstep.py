@@ -136,3 +136,28 @@ def test_random_mask_corruption_is_per_episode_in_evaluation():
     train.reset(21)
     train.step(np.zeros(2, np.float32))
     assert hook.state_dict() != before
+
+
+def test_evaluation_time_is_not_training_time_on_the_progress_bar():
+    """During an evaluation a second bar counts episodes; afterwards the training bar's clock
+    has moved past the evaluation, so its rate and ETA come from training steps only."""
+    import io
+    import time
+
+    from tqdm import tqdm
+
+    from sd.agent.train import _eval_progress
+
+    cfg = make_config(size="tiny", eval_episodes=3)
+    stream = io.StringIO()
+    train_bar = tqdm(total=100, file=stream, mininterval=0)
+    train_bar.update(10)
+    start, last_print = train_bar.start_t, train_bar.last_print_t
+    with _eval_progress(cfg, 10, train_bar) as progress:
+        assert cfg.progress
+        time.sleep(0.3)                              # an evaluation that takes a while
+        progress([5.0])
+        progress([5.0, 7.0])
+        progress([5.0, 7.0, 9.0])
+    assert train_bar.start_t - start >= 0.3 and train_bar.last_print_t - last_print >= 0.3
+    train_bar.close()

@@ -1,4 +1,4 @@
-"""sd.malloc: with the tuning (on when `sd` is imported), large tensors are served from the
+"""sd.malloc: with the tuning (applied by the entry points, sd.runtime.configure_process), large tensors are served from the
 heap and their memory stays in the process for the next ones, instead of a fresh mmap
 (page-faulted in) and munmap for every output; SD_MALLOC_TUNE=0 leaves glibc's defaults.
 
@@ -19,7 +19,9 @@ N = 12 * 2 ** 20          # 48 MiB of float32: above glibc's largest mmap thresh
 BYTES = 4 * N
 PROBE = f"""
 import ctypes, ctypes.util, json
-import sd, torch
+from sd.runtime import configure_process
+configure_process()
+import torch
 torch.set_num_threads(1)
 
 class MallInfo2(ctypes.Structure):

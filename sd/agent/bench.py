@@ -291,4 +291,7 @@ def collection_speed(task: str, steps: int, threads: int) -> dict:
 
 
 if __name__ == "__main__":
+    from sd.runtime import configure_process
+
+    configure_process()            # before torch loads (OpenMP reads its wait policy then)
     print(json.dumps(_one(json.loads(sys.argv[1]))))

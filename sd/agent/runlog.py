@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from sd.atomic import atomic_write_text
+from sd.runtime import configure_process
 
 LOG_FILES = ("metrics.jsonl", "eval.jsonl")
 
@@ -139,6 +140,7 @@ def provenance(device: str, threads: int) -> dict:
                                              "gymnasium", "segmentation-dreamer")},
         "python": platform.python_version(),
         "device": device,
+        "process": configure_process(),   # OMP_WAIT_POLICY, MUJOCO_GL, malloc tuning in force
         "device_name": (torch.cuda.get_device_name() if device == "cuda" else platform.processor()
                         or platform.machine()),
         "torch_threads": threads,

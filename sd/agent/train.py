@@ -38,6 +38,7 @@ from sd.agent.runlog import Averager, RunLog, provenance
 from sd.atomic import atomic_write, atomic_write_text
 from sd.errors import UserError, unknown
 from sd.method import MethodSpec, load_method
+from sd.runtime import configure_process
 from sd.viz import grid, save_png
 
 # 2: tensors and plain data only (read back with weights_only=True), global RNG states
@@ -203,6 +204,7 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory) -> dict:
     if (out / "done").exists():
         _check_finished_run(out, cfg)
         return json.loads((out / "done").read_text())
+    configure_process()        # the measured process defaults (sd/runtime.py) if no entry point did
     run = Run(cfg, obs_hook_factory)                   # built fresh or restored from ckpt/
     c, clock, agent, replay = run.counters, run.clocks, run.agent, run.replay
     B, T = cfg.agent.batch_size, cfg.agent.batch_length

@@ -12,7 +12,13 @@ from __future__ import annotations
 
 import os
 
-from sd.envs.tasks import task_names
+# Headless rendering by default (MuJoCo reads MUJOCO_GL when it is first imported, which
+# the modules of this package do); a user's choice wins.
+os.environ.setdefault("MUJOCO_GL", "egl")
+if os.environ["MUJOCO_GL"] == "egl":
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+from sd.envs.tasks import task_names  # noqa: E402
 
 TASKS: list[str] = task_names()
 

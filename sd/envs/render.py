@@ -43,7 +43,7 @@ def _close_all() -> None:
 
 def _gl_context_class():
     """The GL context class for MUJOCO_GL as it is now. `mujoco.gl_context` fixes its backend
-    when `mujoco` is first imported, which may precede `import sd` (which defaults MUJOCO_GL
+    when `mujoco` is first imported, which may precede `import sd.envs` (which defaults MUJOCO_GL
     to egl), so the backend is chosen here from the variable's current value."""
     backend = os.environ.get("MUJOCO_GL", "").lower().strip()
     if backend == "egl":

@@ -1,0 +1,44 @@
+"""The process settings the suite's entry points apply (the `sd` CLI, `train()`, the bench
+subprocesses, the scripts), measured on the 2-core dev machine (BENCHMARKS.md). Importing
+`sd` changes nothing in the process; `configure_process()` does, once, and only where a
+user has not chosen otherwise:
+
+    MUJOCO_GL=egl (+ PYOPENGL_PLATFORM=egl)
+        headless rendering (Mesa llvmpipe on CPU machines); sd.envs sets this default too,
+        since MuJoCo reads it when it is first imported.
+    OMP_WAIT_POLICY=PASSIVE
+        OpenMP threads that spin while waiting for a descheduled team mate make every
+        parallel op wait for a whole time slice on a shared machine: at load ~3 an S update
+        took 40-45 s with the default policy and 17-19 s with PASSIVE, one policy step
+        187 ms vs 3.9 ms. OpenMP reads it when torch is first imported, so it only takes
+        effect in a process that calls this before importing torch. On a machine a run has
+        to itself, OMP_WAIT_POLICY=ACTIVE is faster for small models.
+    glibc malloc tuning (sd.malloc; SD_MALLOC_TUNE=0 leaves glibc's defaults)
+        large freed blocks are reused instead of page-faulted afresh every update (1.13x at
+        size S); takes effect whenever it is called.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+_applied: dict | None = None
+
+
+def configure_process() -> dict:
+    """Apply the settings above (idempotent); returns what is in force, for provenance."""
+    global _applied
+    if _applied is None:
+        from sd import malloc
+
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        if os.environ["MUJOCO_GL"] == "egl":
+            os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+        torch_loaded = "torch" in sys.modules
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+        _applied = {"MUJOCO_GL": os.environ["MUJOCO_GL"],
+                    "OMP_WAIT_POLICY": os.environ["OMP_WAIT_POLICY"],
+                    # OpenMP read its policy when torch loaded: before this call it may differ
+                    "omp_policy_set_before_torch": not torch_loaded,
+                    "malloc_tuned": malloc.tune()}
+    return dict(_applied)

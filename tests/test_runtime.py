@@ -1,0 +1,50 @@
+"""Process settings (sd/runtime.py): importing the suite changes nothing in the process;
+the entry points apply the measured defaults, and `sd train` runs with them and records
+them in provenance.json."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+SETTINGS = ("OMP_WAIT_POLICY", "MUJOCO_GL", "PYOPENGL_PLATFORM", "SD_MALLOC_TUNE")
+
+
+def _clean_env() -> dict:
+    return {k: v for k, v in os.environ.items() if k not in SETTINGS}
+
+
+def test_importing_the_suite_has_no_process_side_effects():
+    probe = ("import json, os, sys; before = dict(os.environ); "
+             "import sd, sd.agent.train, sd.method, sd.masks, analysis.pipeline, sd.runtime; "
+             "print(json.dumps({'changed': sorted(k for k in set(os.environ) | set(before) "
+             "if os.environ.get(k) != before.get(k)), 'applied': sd.runtime._applied}))")
+    out = subprocess.run([sys.executable, "-c", probe], env=_clean_env(), capture_output=True,
+                         text=True, timeout=300, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result == {"changed": [], "applied": None}
+
+
+def test_sd_train_runs_with_the_measured_defaults(tmp_path, long_timeout):
+    out = tmp_path / "run"
+    argv = ["train", "--task", "dmc/cartpole-swingup", "--method", "dreamer-star", "--size", "tiny",
+            "--steps", "40", "--prefill", "20", "--eval-every", "40", "--eval-episodes", "1",
+            "--render-quality", "fast", "--threads", "1", "--set", "episode_limit=20",
+            "--set", "agent.batch_size=2", "--set", "agent.batch_length=8", "--out", str(out)]
+    proc = subprocess.run([sys.executable, "-m", "sd.cli", *argv], env=_clean_env(),
+                          capture_output=True, text=True, timeout=long_timeout)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    process = json.loads((out / "provenance.json").read_text())["process"]
+    assert process == {"OMP_WAIT_POLICY": "PASSIVE", "MUJOCO_GL": "egl",
+                       "omp_policy_set_before_torch": True, "malloc_tuned": True}
+    assert (out / "done").exists()
+
+
+def test_a_users_choice_wins():
+    probe = ("import json, sd.runtime; print(json.dumps(sd.runtime.configure_process()))")
+    env = {**_clean_env(), "OMP_WAIT_POLICY": "ACTIVE", "SD_MALLOC_TUNE": "0"}
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
+                         timeout=300, check=True)
+    applied = json.loads(out.stdout.strip().splitlines()[-1])
+    assert applied["OMP_WAIT_POLICY"] == "ACTIVE" and applied["malloc_tuned"] is False
