@@ -29,6 +29,7 @@ import seaborn as sns  # noqa: E402
 
 from analysis import labels, stats  # noqa: E402
 from sd import atomic  # noqa: E402
+from sd.methods import split_method  # noqa: E402
 from analysis.aggregate import Tidy  # noqa: E402
 
 FORMATS = (".png", ".pdf")
@@ -317,7 +318,7 @@ def draw_qualitative(data: Tidy, spec: FigureSpec):
 
 def corruption_level(method: str) -> tuple[str, float] | None:
     """`naive-l2@corrupt-drop0.3` -> ("drop", 0.3); None for other methods or multi-op specs."""
-    _, _, spec = method.partition("@")
+    spec = split_method(method)[1] or ""
     if not spec.startswith("corrupt-"):
         return None
     from sd.masks import parse_spec
@@ -333,7 +334,7 @@ def draw_noise_sweep(data: Tidy, spec: FigureSpec):
     for method in spec.methods:
         level = corruption_level(method)
         if level:
-            base = method.partition("@")[0]
+            base, _ = split_method(method)
             rows.append({"method": method, "base": base, "op": level[0], "level": level[1]})
     sweep = pd.DataFrame(rows, columns=["method", "base", "op", "level"])
     bases = list(dict.fromkeys(sweep.base))

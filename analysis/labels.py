@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import contextlib
-import functools
 import re
-from pathlib import Path
 
-import yaml
-
-METHODS_FILE = Path(__file__).resolve().parent.parent / "configs" / "methods.yaml"
+from sd.methods import METHODS_FILE, method_table, split_method  # noqa: F401 (METHODS_FILE re-exported)
 
 _BASE = {
     "dreamer": "Dreamer",
@@ -71,9 +67,15 @@ def offline_note(methods) -> str | None:
     return OFFLINE_NOTE if any(is_offline(m) for m in methods) else None
 
 
+def mask_model(method: str) -> str | None:
+    """The method's mask model: its @MODEL, else the table's default (sd-approx's
+    segformer-5), None for methods without one and for baselines."""
+    base, model = split_method(method)
+    return model or (method_table().get(base) or {}).get("mask_model")
+
+
 def is_offline(method: str) -> bool:
-    spec = method.partition("@")[2] or ("segformer-5" if method.startswith("sd-approx") else "")
-    return spec.partition("-")[0] in _offline
+    return (mask_model(method) or "").partition("-")[0] in _offline
 
 
 def task_label(task: str) -> str:
@@ -91,9 +93,9 @@ def _spec_parts(spec: str) -> tuple[str, str | None]:
 
 def method_label(method: str) -> str:
     mark = OFFLINE_MARK if is_offline(method) else ""
-    base, _, spec = method.partition("@")
+    base, spec = split_method(method)
     if base == "sd-approx":
-        model, n = _spec_parts(spec or "segformer-5")
+        model, n = _spec_parts(mask_model(method))
         return (f"SD^{model}_{n}" if n else f"SD^{model}") + mark
     label = _BASE.get(base, base)
     if spec:
@@ -104,9 +106,9 @@ def method_label(method: str) -> str:
 
 def method_label_tex(method: str) -> str:
     mark = OFFLINE_MARK if is_offline(method) else ""
-    base, _, spec = method.partition("@")
+    base, spec = split_method(method)
     if base == "sd-approx":
-        model, n = _spec_parts(spec or "segformer-5")
+        model, n = _spec_parts(mask_model(method))
         sub = f"_{{{n}}}" if n else ""
         return rf"SD$^{{\textrm{{{tex_escape(model)}}}}}{sub}$" + mark
     label = _BASE_TEX.get(base, tex_escape(base))
@@ -121,12 +123,7 @@ def tex_escape(text: str) -> str:
     return re.sub(r"([&%$#_{}])", r"\\\1", str(text))
 
 
-@functools.lru_cache(maxsize=None)
-def _method_table() -> dict:
-    return yaml.safe_load(METHODS_FILE.read_text()) or {}
-
-
 def mask_source(method: str) -> str | None:
     """none | gt | model for methods of configs/methods.yaml; None for baselines."""
-    entry = _method_table().get(method.partition("@")[0])
+    entry = method_table().get(split_method(method)[0])
     return entry["mask_source"] if entry else None

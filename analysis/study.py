@@ -260,18 +260,18 @@ def _check_names(study: dict, tasks, where: str, baselines_dir: Path) -> None:
 
 @functools.lru_cache(maxsize=None)
 def _method_names() -> tuple[str, ...]:
-    from sd.method import method_names
+    from sd.methods import method_names
     return tuple(method_names())
 
 
 def method_mask_spec(method: str, baselines=()) -> MaskSpec | None:
     """Check a method name; return its mask-model spec (None for baselines and methods
     without a mask model). UserError names the bad part and the valid choices."""
-    from sd.method import load_method
+    from sd.methods import load_method, split_method
 
     if method in baselines:
         return None
-    base = method.partition("@")[0]
+    base, _ = split_method(method)
     if base not in _method_names():
         raise unknown("method", method, [*_method_names(), *baselines])
     spec = load_method(method)  # raises UserError for a @SPEC on a method without masks

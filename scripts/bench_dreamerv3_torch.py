@@ -83,7 +83,7 @@ def build_ours(precision: str):
     from sd.agent.agent import Agent
     from sd.agent.bench import random_batch
     from sd.agent.config import make_config
-    from sd.method import load_method
+    from sd.methods import load_method
 
     cfg = make_config(size="s", sets=[f"agent.batch_size={B}", f"agent.batch_length={T}",
                                       f"agent.precision={precision}"])

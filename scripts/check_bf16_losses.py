@@ -33,7 +33,7 @@ def run(precision: str, size: str, updates: int, device: str) -> np.ndarray:
 
     from sd.agent.agent import Agent
     from sd.agent.config import make_config
-    from sd.method import load_method
+    from sd.methods import load_method
 
     torch.manual_seed(0)
     cfg = make_config(size=size, sets=["agent.batch_size=16", "agent.batch_length=32",

@@ -22,9 +22,8 @@ from sd.errors import UserError, unknown
 # `bench` the subparsers of `sd bench`. A module that is absent is skipped.
 _MODULES = ("sd.envs.cli", "sd.agent.cli", "sd.masks.cli")
 
-# configs/methods.yaml: the file sd.method.METHODS_FILE names. Read here with yaml alone
-# because sd.method imports torch (3 s), too slow for `--help` (tests check both agree).
-METHODS_FILE = Path(__file__).resolve().parent.parent / "configs" / "methods.yaml"
+# the method table, torch-free (sd.methods), so `--help` stays fast
+from sd.methods import METHODS_FILE, method_table  # noqa: E402,F401
 
 # ----------------------------------------------------------------------------------------
 # The catalogue: (name, one-line description) per valid choice.
@@ -48,19 +47,6 @@ _CORRUPT_OPS = {
     "dilate": "the GT mask dilated by K pixels (disk of radius K)",
 }
 _CORRUPT_EXAMPLE = {"drop": "0.3", "flicker": "0.2", "erode": "1", "dilate": "2"}
-
-
-@functools.lru_cache(maxsize=None)
-def method_table() -> dict[str, dict]:
-    """configs/methods.yaml as a mapping (the same file and format sd.method loads)."""
-    import yaml
-    try:
-        table = yaml.safe_load(METHODS_FILE.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise UserError(f"cannot read method table {METHODS_FILE}: {exc}".splitlines()[0]) from None
-    if not isinstance(table, dict):
-        raise UserError(f"malformed method table {METHODS_FILE}: expected a mapping of method names")
-    return table
 
 
 def takes_model(entry: dict) -> bool:

@@ -20,18 +20,13 @@ so the loss scale does not jump from frame to frame with the number of dropped p
 """
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass, fields, replace
-from pathlib import Path
 from typing import Callable
 
 import torch
-import yaml
 
-from sd.errors import UserError, unknown
-
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-METHODS_FILE = CONFIG_DIR / "methods.yaml"
+# the method table lives in sd.methods (torch-free); re-exported for the agent's imports
+from sd.methods import (CONFIG_DIR, METHODS_FILE, MethodSpec, load_method,  # noqa: F401
+                        method_names, split_method)
 
 # sigmoid threshold that turns the mask head's output into mask_SD (paper, appendix
 # "Details on Selective L2 Loss").
@@ -41,98 +36,6 @@ MASK_SD_THRESHOLD = 0.9
 # a pixel counts as predicted relevant when any channel of the [0, 1] prediction is
 # above this value (masked-out pixels are black, i.e. 0).
 DECODER_MASK_THRESHOLD = 0.1
-
-_CHOICES = {
-    "env": ("distracted", "clean"),
-    "encoder_input": ("raw", "masked"),
-    "rgb_target": ("raw", "masked"),
-    "mask_source": ("none", "gt", "model"),
-}
-
-
-@dataclass(frozen=True)
-class MethodSpec:
-    name: str
-    description: str
-    env: str
-    encoder_input: str
-    rgb_target: str
-    mask_source: str
-    mask_model: str | None
-    mask_head: bool
-    head_stop_grad: bool
-    selective_l2: bool
-    relevance: str
-
-    @property
-    def distracted(self) -> bool:
-        return self.env == "distracted"
-
-    @property
-    def needs_mask_fm(self) -> bool:
-        """Whether transitions need a mask-model mask stored beside the GT mask."""
-        return self.mask_source == "model"
-
-    @property
-    def relevance_mask_key(self) -> str | None:
-        """Replay key of the mask that defines the masked target/input."""
-        return {"none": None, "gt": "mask", "model": "mask_fm"}[self.mask_source]
-
-    @property
-    def needs_mask_at_test(self) -> bool:
-        return self.encoder_input == "masked"
-
-    def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-
-@functools.lru_cache(maxsize=None)
-def _method_table(path: str = str(METHODS_FILE)) -> dict[str, dict]:
-    try:
-        table = yaml.safe_load(Path(path).read_text())
-    except yaml.YAMLError as exc:
-        raise UserError(f"malformed method table {path}: {exc}".splitlines()[0]) from None
-    if not isinstance(table, dict):
-        raise UserError(f"malformed method table {path}: expected a mapping of method names")
-    return table
-
-
-def method_names() -> list[str]:
-    return sorted(_method_table())
-
-
-def load_method(name: str) -> MethodSpec:
-    """`sd-gt` or `BASE@MASKMODEL` (e.g. `sd-approx@persam-1`, `naive-l2@corrupt-drop0.3`)."""
-    base, _, mask_model = name.partition("@")
-    table = _method_table()
-    if base not in table:
-        raise unknown("method", base, table)
-    entry = dict(table[base])
-    expected = {f.name for f in fields(MethodSpec)} - {"name"}
-    missing, extra = expected - set(entry), set(entry) - expected
-    if missing or extra:
-        raise UserError(
-            f"method {base!r} in {METHODS_FILE.name}: "
-            + (f"missing keys {sorted(missing)} " if missing else "")
-            + (f"unknown keys {sorted(extra)}; valid: {sorted(expected)}" if extra else "")
-        )
-    for key, choices in _CHOICES.items():
-        if entry[key] not in choices:
-            raise UserError(f"method {base!r}: {key}={entry[key]!r}; valid: {', '.join(choices)}")
-    spec = MethodSpec(name=name, **entry)
-    if mask_model:
-        if spec.mask_source != "model":
-            raise UserError(f"method {base!r} uses no mask model, so {name!r} is not valid; "
-                            f"only methods with mask_source=model take @MODEL")
-        spec = replace(spec, mask_model=mask_model)
-    if spec.mask_source == "model" and not spec.mask_model:
-        raise UserError(f"method {name!r} needs a mask model: write it as {base}@MODEL-N")
-    if spec.selective_l2 and not spec.mask_head:
-        raise UserError(f"method {name!r}: selective_l2 needs mask_head (mask_SD comes from it)")
-    if spec.encoder_input == "masked" and spec.mask_source == "none":
-        raise UserError(f"method {name!r}: encoder_input=masked needs a mask source")
-    return spec
-
 
 # ----------------------------------------------------------------------------------------
 # The objective: tensors in, named loss terms out.

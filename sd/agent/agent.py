@@ -11,7 +11,7 @@ from torch import nn
 from sd.agent.behavior import ActorCritic
 from sd.agent.config import AgentConfig
 from sd.agent.world_model import WorldModel, autocast
-from sd.method import MethodSpec
+from sd.methods import MethodSpec
 
 # dtypes of replay keys when moved to torch; other keys keep their numpy dtype.
 _FLOAT_KEYS = ("action", "reward")

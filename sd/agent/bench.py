@@ -192,7 +192,7 @@ def evaluation_speed(task: str, envs: list[int], episodes: int, length: int, siz
     from sd.agent.agent import Agent
     from sd.agent.config import default_threads, make_config
     from sd.agent.driver import Driver, evaluate, make_env
-    from sd.method import load_method
+    from sd.methods import load_method
 
     torch.set_num_threads(threads or default_threads())
     cfg = make_config(size=size, task=task, render_quality="fast", episode_limit=length)
@@ -220,7 +220,7 @@ def _one(spec: dict) -> dict:
 
     from sd.agent.agent import Agent
     from sd.agent.config import default_threads, make_config
-    from sd.method import load_method
+    from sd.methods import load_method
 
     threads = spec["threads"] or default_threads()
     torch.set_num_threads(threads)
@@ -268,7 +268,7 @@ def collection_speed(task: str, steps: int, threads: int) -> dict:
     from sd.agent.agent import Agent
     from sd.agent.config import default_threads, make_config
     from sd.agent.driver import Driver, make_env
-    from sd.method import load_method
+    from sd.methods import load_method
 
     torch.set_num_threads(threads or default_threads())
     cfg = make_config(size="tiny", task=task, render_quality="fast")

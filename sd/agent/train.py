@@ -37,7 +37,7 @@ from sd.agent.replay import Replay
 from sd.agent.runlog import Averager, RunLog, provenance
 from sd.atomic import atomic_write, atomic_write_text
 from sd.errors import UserError, unknown
-from sd.method import MethodSpec, load_method
+from sd.methods import MethodSpec, load_method
 from sd.runtime import configure_process
 from sd.viz import grid, save_png
 

@@ -1,7 +1,7 @@
 # Helpers shared by the rule modules: wildcard constraints and run look-ups.
 import re
 
-from sd.method import method_names
+from sd.methods import method_names
 
 # Runs of the study by their on-disk path components (task slug, method, seed).
 RUNS_BY_PATH = {(paths.task_slug(r.task), r.method, r.seed): r for r in study.runs.values()}

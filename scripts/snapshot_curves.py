@@ -1,0 +1,66 @@
+"""Curves of a study's runs while they are still running: the same figure code as the
+pipeline's `curves` figures (analysis.figures), drawn from every run folder that has an
+eval.jsonl, finished (`done`) or not. For long studies that span sessions: commit the
+picture and the small eval.jsonl copies, never checkpoints or replay.
+
+    python scripts/snapshot_curves.py --runs results/learn-check/runs --task dmc/cheetah-run \\
+        --methods dreamer-star,random --reference dreamerv3 \\
+        --out docs/results/learn-check/curves-in-progress --copy-evals docs/results/learn-check
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from analysis import figures, paths  # noqa: E402
+from analysis.aggregate import load_runs  # noqa: E402
+
+
+def run_records(root: Path) -> list[dict]:
+    """Every run folder under root (<task>/<method>/seed<k>/) with an eval.jsonl."""
+    records = []
+    for ev in sorted(Path(root).glob("*/*/seed*/eval.jsonl")):
+        task, method, seed = paths.parse_run_dir(ev.parent)
+        records.append({"task": task, "method": method, "seed": seed, "dir": str(ev.parent),
+                        "done": (ev.parent / paths.DONE).exists()})
+    return records
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=Path, required=True, help="a study's runs/ folder")
+    p.add_argument("--task", required=True, help="task of the panel, e.g. dmc/cheetah-run")
+    p.add_argument("--methods", required=True, help="comma-separated, in legend order")
+    p.add_argument("--reference", choices=sorted(figures.REFERENCES), default=None)
+    p.add_argument("--title", default=None)
+    p.add_argument("--out", required=True, help="output stem (.png and .pdf are written)")
+    p.add_argument("--copy-evals", type=Path, default=None,
+                   help="also copy each run's eval.jsonl under this folder (same layout)")
+    args = p.parse_args(argv)
+    methods = args.methods.split(",")
+    records = [r for r in run_records(args.runs) if r["method"] in methods and r["task"] == args.task]
+    if not records:
+        print(f"no runs of {args.task} / {', '.join(methods)} with an eval.jsonl under {args.runs}",
+              file=sys.stderr)
+        return 2
+    state = "; ".join(f"{r['method']} seed {r['seed']}: {'finished' if r['done'] else 'running'}"
+                      for r in records)
+    spec = figures.FigureSpec(kind="curves", title=args.title or f"{args.task} (runs in progress)",
+                              methods=methods, tasks=[args.task], reference=args.reference,
+                              footnote=f"snapshot of {args.runs}: {state}")
+    for path in figures.render(load_runs(records), spec, args.out):
+        print(path)
+    if args.copy_evals:
+        for r in records:
+            dst = args.copy_evals / Path(r["dir"]).relative_to(args.runs)
+            dst.mkdir(parents=True, exist_ok=True)
+            shutil.copy(Path(r["dir"]) / "eval.jsonl", dst / "eval.jsonl")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,32 @@
+"""scripts/snapshot_curves.py draws runs that have not finished (no `done`) and copies their
+eval.jsonl; nothing matching is a one-line error."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPT = REPO / "scripts" / "snapshot_curves.py"
+DATA_RUNS = REPO / "tests" / "data" / "runs"
+
+
+def test_snapshot_of_unfinished_runs(tmp_path):
+    runs = tmp_path / "runs"
+    shutil.copytree(DATA_RUNS, runs)
+    (runs / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "done").unlink()   # still running
+    out = tmp_path / "fig" / "curves"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                           "--methods", "dreamer,sd-gt", "--reference", "dreamerv3", "--out", str(out),
+                           "--copy-evals", str(tmp_path / "copies")], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG" and out.with_suffix(".pdf").exists()
+    copied = sorted(p.relative_to(tmp_path / "copies").as_posix() for p in (tmp_path / "copies").rglob("eval.jsonl"))
+    assert "dmc-cartpole-swingup/dreamer/seed0/eval.jsonl" in copied        # the unfinished run too
+    assert all(p.startswith("dmc-cartpole-swingup/") and ("/dreamer/" in p or "/sd-gt/" in p) for p in copied)
+    rows = [json.loads(line) for line in (tmp_path / "copies" / copied[0]).read_text().splitlines()]
+    assert rows and "return_mean" in rows[0]
+
+    none = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/walker-run",
+                           "--methods", "dreamer", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert none.returncode == 2 and len(none.stderr.strip().splitlines()) == 1
