@@ -7,6 +7,6 @@
 Modules: config (dataclasses, size presets, --set), maths (symlog, two-hot, latents,
 returns), nets (MLP, CNN encoder/decoder), rssm, world_model (named loss terms),
 behavior (actor-critic in imagination), agent, replay, driver (env loop, eval), runlog,
-train (loop, checkpoint/resume), bench (`sd bench agent`), cli (`sd train`).
+train (loop, resume), checkpoint (the no-pickle checkpoint format, RNG states), bench (`sd bench agent`), cli (`sd train`).
 This file imports nothing heavy so that `sd --help` stays instant.
 """

@@ -16,7 +16,7 @@ from sd.methods import MethodSpec
 # dtypes of replay keys when moved to torch; other keys keep their numpy dtype.
 _FLOAT_KEYS = ("action", "reward")
 # observation keys acting reads (the encoder input of every method)
-_ACT_KEYS = ("image", "mask", "mask_fm")
+ACT_KEYS = ("image", "mask", "mask_fm")
 
 
 def to_torch(batch: dict, device) -> dict:
@@ -126,7 +126,7 @@ class Agent(nn.Module):
     def act(self, obs: dict, state, is_first: bool, mode: str = "sample", generator=None):
         """obs: one observation (numpy, unbatched). Returns (action (A,) float32 in [-1, 1],
         new state). The state resets itself when is_first."""
-        obs = {k: np.asarray(v)[None] for k, v in obs.items() if k in _ACT_KEYS}
+        obs = {k: np.asarray(v)[None] for k, v in obs.items() if k in ACT_KEYS}
         actions, state = self.act_batch(obs, state, np.array([is_first]), mode,
                                         [generator or self.act_gen])
         return actions[0], state
@@ -143,7 +143,7 @@ class Agent(nn.Module):
             self.eval()
         h, z, prev_action = state
         x = {k: torch.as_tensor(np.asarray(v))[:, None].to(self.device) for k, v in obs.items()
-             if k in _ACT_KEYS}
+             if k in ACT_KEYS}
         n = next(iter(x.values())).shape[0]
         if generators is None:
             generators = [self.act_gen]

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from sd.agent.agent import ACT_KEYS
 from sd.method import MethodSpec, frame_iou
 
 if TYPE_CHECKING:
@@ -133,8 +134,7 @@ def evaluate(agent, drivers, episodes: int, seeds: list[int], mode: str, generat
     while running:
         slots = sorted(running)
         rows = [running[s] for s in slots]
-        obs = {k: np.stack([r["obs"][k] for r in rows]) for k in rows[0]["obs"]
-               if k in ("image", "mask", "mask_fm")}
+        obs = {k: np.stack([r["obs"][k] for r in rows]) for k in rows[0]["obs"] if k in ACT_KEYS}
         state = _rows_state(agent, state, slots)
         actions, new_state = agent.act_batch(obs, state["tensors"], np.array([r["first"] for r in rows]),
                                              mode, [r["gen"] for r in rows])
