@@ -7,6 +7,7 @@ VENV := .venv
 export MUJOCO_GL ?= egl
 PROFILE ?= quick
 JOBS ?= 2
+TEST_WORKERS ?= 2
 SNAKEMAKE = $(VENV)/bin/snakemake
 
 .PHONY: setup tables figures report test smoke bench clean-results
@@ -39,8 +40,9 @@ report: setup
 	$(SNAKEMAKE) -j$(JOBS) all --config profile=$(PROFILE) \
 		--report $$root/report.html --report-after-run
 
+# Two pytest-xdist workers (TEST_WORKERS=0: one process); worksteal balances the long tests.
 test: setup
-	$(VENV)/bin/python -m pytest -q --durations=20 tests
+	$(VENV)/bin/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal --durations=20 tests
 
 bench: setup
 	$(VENV)/bin/sd bench env

@@ -6,24 +6,8 @@ import torch
 
 from sd.agent.agent import Agent
 from sd.agent.config import make_config
-from sd.agent.replay import Replay
 from sd.method import load_method
-
-
-def square_dataset(rng, episodes=6, length=40):
-    replay = Replay(capacity=10_000, chunk=64, seed=0)
-    for _ in range(episodes):
-        pos = rng.uniform(12, 52, 2)
-        for t in range(length):
-            action = rng.uniform(-1, 1, 2).astype(np.float32)
-            image = np.full((64, 64, 3), 30, np.uint8)
-            x, y = pos.astype(int)
-            image[y - 6:y + 6, x - 6:x + 6] = (230, 120, 40)
-            reward = np.float32((pos[0] - 32) / 10)
-            replay.add({"image": image, "action": action, "reward": reward, "is_first": t == 0,
-                        "is_last": t == length - 1, "is_terminal": False})
-            pos = np.clip(pos + 3 * action, 8, 56)
-    return replay
+from tests.helpers import square_dataset
 
 
 def test_tiny_model_fits_fixed_dataset():

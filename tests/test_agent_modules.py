@@ -6,7 +6,7 @@ import torch
 from sd.agent.agent import Agent
 from sd.agent.behavior import ActorCritic
 from sd.agent.config import SIZES, config_differences, make_config, to_dict
-from sd.agent.nets import MLP, Decoder, Encoder
+from sd.agent.nets import Decoder, Encoder
 from sd.agent.replay import Replay
 from sd.agent.rssm import RSSM
 from sd.agent.world_model import WorldModel

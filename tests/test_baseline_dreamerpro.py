@@ -22,6 +22,7 @@ from sd.agent.config import make_config
 from sd.agent.train import KILL_AT_STEP_ENV
 from sd.errors import UserError
 from sd.methods import load_method
+from tests.helpers import TINY_RUN, rows
 
 FOLDER = Path(__file__).resolve().parent.parent / "baselines" / "dreamerpro"
 sys.path.insert(0, str(FOLDER))
@@ -316,15 +317,7 @@ def test_tiny_model_lowers_its_objective():
 
 # --- the script through the real loop ---------------------------------------------------------
 
-COMMON = ["--task", "dmc/cartpole-swingup", "--seed", "0", "--steps", "300", "--size", "tiny",
-          "--set", "episode_limit=50", "--set", "agent.batch_size=4", "--set", "agent.batch_length=16",
-          "--prefill", "100", "--train-ratio", "16", "--eval-every", "200", "--eval-episodes", "1",
-          "--render-quality", "fast", "--threads", "1", "--no-progress", "--log-every", "100",
-          "--ckpt-every", "100"]
-
-
-def rows(path):
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+COMMON = ["--task", "dmc/cartpole-swingup", "--seed", "0", "--steps", "300", *TINY_RUN]
 
 
 @pytest.mark.slow

@@ -20,9 +20,9 @@ from sd.agent.baseline import main as baseline_main
 from sd.agent.baseline import resolve_hyper
 from sd.agent.config import make_config
 from sd.agent.maths import categorical_kl, unimix_logits
-from sd.agent.replay import Replay
 from sd.agent.train import KILL_AT_STEP_ENV
 from sd.errors import UserError
+from tests.helpers import TINY_RUN, rows, square_dataset
 
 FOLDER = Path(__file__).resolve().parent.parent / "baselines" / "repo"
 
@@ -224,22 +224,6 @@ def test_method_names_are_repo_and_repo_star():
 # It learns: a tiny model on a fixed dataset lowers its own objective
 # ----------------------------------------------------------------------------------------
 
-def square_dataset(rng, episodes=6, length=40):
-    """A square moved by the actions; reward = its horizontal position."""
-    replay = Replay(capacity=10_000, chunk=64, seed=0)
-    for _ in range(episodes):
-        pos = rng.uniform(12, 52, 2)
-        for t in range(length):
-            action = rng.uniform(-1, 1, 2).astype(np.float32)
-            image = np.full((64, 64, 3), 30, np.uint8)
-            x, y = pos.astype(int)
-            image[y - 6:y + 6, x - 6:x + 6] = (230, 120, 40)
-            replay.add({"image": image, "action": action, "reward": np.float32((pos[0] - 32) / 10),
-                        "is_first": t == 0, "is_last": t == length - 1, "is_terminal": False})
-            pos = np.clip(pos + 3 * action, 8, 56)
-    return replay
-
-
 def test_tiny_model_lowers_its_objective_on_a_fixed_dataset():
     torch.manual_seed(0)
     torch.set_num_threads(1)  # a shared 2-core machine: one thread avoids OpenMP contention
@@ -270,15 +254,7 @@ def test_tiny_model_lowers_its_objective_on_a_fixed_dataset():
 # ----------------------------------------------------------------------------------------
 
 TRAIN = FOLDER / "train.py"
-TINY = ["--task", "dmc/cartpole-swingup", "--seed", "0", "--steps", "300", "--size", "tiny",
-        "--set", "episode_limit=50", "--set", "agent.batch_size=4", "--set", "agent.batch_length=16",
-        "--prefill", "100", "--train-ratio", "16", "--eval-every", "200", "--eval-episodes", "1",
-        "--render-quality", "fast", "--threads", "1", "--no-progress", "--log-every", "100",
-        "--ckpt-every", "100"]
-
-
-def rows(path):
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+TINY = ["--task", "dmc/cartpole-swingup", "--seed", "0", "--steps", "300", *TINY_RUN]
 
 
 def run_main(out, *extra):

@@ -19,6 +19,7 @@ import yaml
 
 from sd.agent.replay import Replay
 from sd.agent.train import KILL_AT_STEP_ENV
+from tests.helpers import rows
 
 FOLDER = Path(__file__).resolve().parent.parent / "baselines" / "tdmpc2"
 
@@ -44,10 +45,6 @@ COMMON = ["--task", "dmc/cartpole-swingup", "--seed", "1", "--size", "tiny", "--
           "--set", "episode_limit=50", "--set", "baseline.batch_size=4", "--set", "baseline.utd=0.5",
           "--set", "baseline.num_samples=64", "--set", "baseline.num_elites=8",
           "--set", "baseline.num_pi_trajs=4", "--set", "baseline.iterations=2"]
-
-
-def rows(path):
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
 def strip_timing(items):

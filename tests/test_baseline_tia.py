@@ -21,6 +21,7 @@ from sd.agent.baseline import baseline_spec
 from sd.agent.config import make_config
 from sd.agent.replay import Replay
 from sd.agent.train import KILL_AT_STEP_ENV
+from tests.helpers import TINY_RUN
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "baselines" / "tia" / "train.py"
@@ -228,10 +229,7 @@ def test_tiny_tia_lowers_its_objective_on_a_fixed_dataset():
 
 # --- the script end to end ---------------------------------------------------------------
 
-ARGS = ["--size", "tiny", "--set", "episode_limit=50", "--set", "agent.batch_size=4",
-        "--set", "agent.batch_length=16", "--prefill", "100", "--train-ratio", "16",
-        "--eval-every", "200", "--eval-episodes", "1", "--render-quality", "fast",
-        "--threads", "1", "--no-progress", "--log-every", "100", "--ckpt-every", "100"]
+ARGS = TINY_RUN
 
 
 def script_args(out, method="tia", task="dmc/cartpole-swingup", steps=300, extra=()):

@@ -1,13 +1,12 @@
 """Every method of configs/methods.yaml trains end to end on a tiny model (real env, real
 mask pipeline) and logs the metrics its wiring promises, all finite (issue: SD methods)."""
-import json
 import math
-from pathlib import Path
 
 import pytest
 
 from sd.cli import main
 from sd.method import load_method, method_names
+from tests.helpers import rows
 
 # Methods with a mask model use a corrupted GT source here: it needs no fitting, so the
 # test exercises the mask-model path (obs hook -> replay -> objective) in seconds.
@@ -20,10 +19,6 @@ COMMON = ["--size", "tiny", "--render-quality", "fast", "--threads", "1", "--no-
 
 def run_name(base):
     return f"{base}@{MASK_MODEL}" if load_method(base).mask_source == "model" else base
-
-
-def rows(path):
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
 @pytest.mark.slow

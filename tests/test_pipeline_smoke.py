@@ -66,6 +66,7 @@ def test_tables_figures_and_report_from_finished_runs(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.runs_first
 def test_smoke_profile_end_to_end(tmp_path, long_timeout):
     # the main job (`make tables`), the report of what it made, then `make report`: what the
     # tables do not need (the figures), then the report of every table and figure

@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ import yaml
 
 from sd.agent.train import CKPT_VERSION, KILL_AT_STEP_ENV
 from sd.cli import main
+from tests.helpers import rows
 
 TIMING = {"fps", "ups", "time"}
 COMMON = ["--size", "tiny", "--render-quality", "fast", "--threads", "1", "--no-progress",
@@ -26,10 +26,6 @@ COMMON = ["--size", "tiny", "--render-quality", "fast", "--threads", "1", "--no-
 def train_args(out, steps=400, method="dreamer", task="dmc/cartpole-swingup", extra=()):
     return ["train", "--task", task, "--method", method, "--seed", "1", "--steps", str(steps),
             "--out", str(out), *COMMON, *extra]
-
-
-def rows(path):
-    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
 
 
 def strip_timing(items):
