@@ -15,8 +15,8 @@ LONG_TIMEOUT_ENV = "SD_TEST_LONG_TIMEOUT"
 
 def pytest_collection_modifyitems(config, items):
     """Tests marked `runs_first` go to the front. `make test` runs the suite on two
-    pytest-xdist workers (worksteal): the longest test (the smoke pipeline, a third of the
-    suite's time) then starts at once, beside the others, instead of being the tail."""
+    pytest-xdist workers (worksteal): the longest test (the smoke pipeline, ~40% of the
+    suite's CPU time) then starts at once, beside the others, instead of being the tail."""
     items.sort(key=lambda item: item.get_closest_marker("runs_first") is None)  # stable
 
 
