@@ -1,0 +1,121 @@
+"""What a run's agent believes beside what it gets: one figure per set of run folders, drawn
+from their metrics.jsonl (finished or not). For telling a world model that is exploited (the
+imagined return and the critic's value rise while the real episodes collapse) from a policy
+that merely evaluates noisily.
+
+Panels, per run (one line each), over env steps:
+  1. the real training episodes' return (train/return);
+  2. reward per agent step: real (train/return / train/length, dashed) against the mean
+     reward of the imagined rollouts (actor/imag_reward) and the largest reward the reward
+     head predicts in a replay batch (wm/reward_pred_mag: a ceiling, not a mean);
+  3. the critic's value and the imagined lambda return (actor/ret);
+  4. the KL (wm/kl) and the actor's entropy (actor/entropy).
+
+    python scripts/plot_run_diagnostics.py \\
+        --run seed0=results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed0 \\
+        --run seed1=results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed1 \\
+        --out docs/results/learn-check-80k/diagnostics
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from sd.atomic import atomic_save_figure  # noqa: E402
+
+REAL = ("train/return", "train/length")
+PANELS = [  # (title, [(key, label suffix, line style)])
+    ("real training episodes: return", [("train/return", "", "-")]),
+    ("reward per agent step", [("real_reward", "real", "--"), ("wm/reward_pred_mag", "model max on replay", "-"),
+                               ("actor/imag_reward", "imagined mean", ":")]),
+    ("values in imagination", [("critic/value", "critic value", "-"), ("actor/ret", "lambda return", ":")]),
+    ("KL and actor entropy", [("wm/kl", "KL", "-"), ("actor/entropy", "entropy", ":")]),
+]
+NEEDED = sorted({k for _, lines in PANELS for k, _, _ in lines if k != "real_reward"} | set(REAL))
+
+
+class UsageError(Exception):
+    pass
+
+
+def read_metrics(folder: Path) -> list[dict]:
+    """metrics.jsonl rows of a run folder; a half-written last line (a run being written) is
+    skipped, a folder without the file or without the agent's metrics is a UsageError."""
+    path = Path(folder) / "metrics.jsonl"
+    if not path.is_file():
+        raise UsageError(f"{folder}: no metrics.jsonl (expected a run folder)")
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    present = set().union(*rows) if rows else set()
+    missing = [k for k in NEEDED if k not in present]
+    if missing:
+        raise UsageError(f"{path}: no {', '.join(missing)} (a DreamerV3-core run's metrics "
+                         f"are expected; valid keys here: {', '.join(sorted(present)) or 'none'})")
+    for row in rows:
+        if row.get("train/length"):
+            row["real_reward"] = row["train/return"] / row["train/length"]
+    return rows
+
+
+def parse_run(text: str) -> tuple[str, Path]:
+    name, sep, folder = text.partition("=")
+    if not sep or not name or not folder:
+        raise UsageError(f"--run {text!r}: expected NAME=FOLDER")
+    return name, Path(folder)
+
+
+def draw(runs: dict[str, list[dict]], out: str, title: str | None = None) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(4.2 * len(PANELS), 3.4))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (panel, lines) in zip(axes, PANELS):
+        for i, (name, rows) in enumerate(runs.items()):
+            for key, suffix, style in lines:
+                pts = [(r["step"], r[key]) for r in rows if isinstance(r.get(key), (int, float))]
+                if pts:
+                    x, y = zip(*pts)
+                    ax.plot(x, y, style, color=colors[i % len(colors)], linewidth=1.2,
+                            label=f"{name} {suffix}".strip())
+        ax.set_title(panel, fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    paths = [atomic_save_figure(fig, f"{out}{ext}", dpi=120) for ext in (".png", ".pdf")]
+    plt.close(fig)
+    return paths
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", action="append", required=True, metavar="NAME=FOLDER",
+                   help="a run folder and its legend name (repeat for several runs)")
+    p.add_argument("--out", required=True, help="output stem (.png and .pdf are written)")
+    p.add_argument("--title", default=None)
+    args = p.parse_args(argv)
+    try:
+        runs = {name: read_metrics(folder) for name, folder in map(parse_run, args.run)}
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    for path in draw(runs, args.out, args.title):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
