@@ -26,6 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from sd.atomic import atomic_save_figure  # noqa: E402
+from sd.errors import UserError  # noqa: E402
 
 REAL = ("train/return", "train/length")
 PANELS = [  # (title, [(key, label suffix, line style)])
@@ -38,16 +39,12 @@ PANELS = [  # (title, [(key, label suffix, line style)])
 NEEDED = sorted({k for _, lines in PANELS for k, _, _ in lines if k != "real_reward"} | set(REAL))
 
 
-class UsageError(Exception):
-    pass
-
-
 def read_metrics(folder: Path) -> list[dict]:
     """metrics.jsonl rows of a run folder; a half-written last line (a run being written) is
-    skipped, a folder without the file or without the agent's metrics is a UsageError."""
+    skipped, a folder without the file or without the agent's metrics is a UserError."""
     path = Path(folder) / "metrics.jsonl"
     if not path.is_file():
-        raise UsageError(f"{folder}: no metrics.jsonl (expected a run folder)")
+        raise UserError(f"{folder}: no metrics.jsonl (expected a run folder)")
     rows = []
     for line in path.read_text().splitlines():
         try:
@@ -57,7 +54,7 @@ def read_metrics(folder: Path) -> list[dict]:
     present = set().union(*rows) if rows else set()
     missing = [k for k in NEEDED if k not in present]
     if missing:
-        raise UsageError(f"{path}: no {', '.join(missing)} (a DreamerV3-core run's metrics "
+        raise UserError(f"{path}: no {', '.join(missing)} (a DreamerV3-core run's metrics "
                          f"are expected; valid keys here: {', '.join(sorted(present)) or 'none'})")
     for row in rows:
         if row.get("train/length"):
@@ -68,7 +65,7 @@ def read_metrics(folder: Path) -> list[dict]:
 def parse_run(text: str) -> tuple[str, Path]:
     name, sep, folder = text.partition("=")
     if not sep or not name or not folder:
-        raise UsageError(f"--run {text!r}: expected NAME=FOLDER")
+        raise UserError(f"--run {text!r}: expected NAME=FOLDER")
     return name, Path(folder)
 
 
@@ -108,7 +105,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     try:
         runs = {name: read_metrics(folder) for name, folder in map(parse_run, args.run)}
-    except UsageError as exc:
+    except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
