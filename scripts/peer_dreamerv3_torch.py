@@ -51,6 +51,9 @@ How the peer counts (file:line at commit 6ef8646):
   `returns` is [return_mean].
 - Resume: latest.pt in the logdir is loaded (dreamer.py:295-299), the step is recounted
   from the saved train episodes (dreamer.py:222), and it evaluates again at that step.
+  latest.pt is written only after each eval_every block, so a resumed agent may be up to
+  eval_every frames behind its replay; a run stopped before its first save is refused
+  (check_resumable). On a machine whose jobs die, keep eval_every small.
 - Env: its own DMC wrapper (envs/dmc.py; clean DMC, no video backgrounds, camera 0 except
   quadruped), seeded seed+0 for both the train and the eval env (dreamer.py:152, 238-239);
   its replay sampler uses a fixed seed 0 (tools.py:323-324).
@@ -562,6 +565,18 @@ def _train(args, out: Path, logdir: Path, target: int) -> tuple[int, bool]:
     return rc, stopped
 
 
+def check_resumable(logdir: Path) -> None:
+    """The peer saves latest.pt only at the end of each eval_every block, but it counts its
+    step from the episodes in train_eps/ (dreamer.py:222). Stopped before its first save, a
+    rerun would train a fresh agent from that step on the old replay, without prefill or
+    pretraining: a run that is neither a resume nor a fresh start. Refuse it."""
+    episodes = sorted((logdir / "train_eps").glob("*.npz")) if (logdir / "train_eps").is_dir() else []
+    if episodes and not (logdir / "latest.pt").is_file():
+        raise UsageError(f"{logdir} holds {len(episodes)} train episodes but no latest.pt (stopped "
+                         f"before its first save, at prefill + eval_every frames); a rerun would train "
+                         f"a fresh agent on old replay: delete {logdir.parent} to start again")
+
+
 def run(args) -> int:
     import yaml
     from sd.atomic import atomic_write_json, atomic_write_text
@@ -572,6 +587,7 @@ def run(args) -> int:
     if (out / "done").is_file():
         print(f"{out}: already done ({out / 'done'}); delete it to train again")
         return 0
+    check_resumable((out / LOGDIR).resolve())
     cfg, default_cfg, source = resolve_ours(args)
     overrides, mapping, notes = peer_overrides(cfg, default_cfg, args.task)
     merge(overrides, parse_peer_sets(args.peer_set))

@@ -175,3 +175,15 @@ def test_peer_config_merges_onto_its_sections(tmp_path):
         (1, 1e-4, 100, str(tmp_path / "logdir"))
     with pytest.raises(peer.UsageError, match="not_a_key"):
         peer.peer_config(DATA, {**overrides, "not_a_key": 1}, tmp_path)
+
+
+def test_rerun_without_a_saved_agent_is_refused(tmp_path):
+    logdir = tmp_path / "run" / "peer_logdir"
+    peer.check_resumable(logdir)                       # nothing yet: a fresh start
+    (logdir / "train_eps").mkdir(parents=True)
+    peer.check_resumable(logdir)                       # an empty replay folder: still fresh
+    (logdir / "train_eps" / "20261216T000000-abc-501.npz").write_bytes(b"")
+    with pytest.raises(peer.UsageError, match="1 train episodes but no latest.pt"):
+        peer.check_resumable(logdir)
+    (logdir / "latest.pt").write_bytes(b"")
+    peer.check_resumable(logdir)                       # a saved agent: the peer resumes it
