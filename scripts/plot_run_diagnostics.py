@@ -11,9 +11,15 @@ Panels, per run (one line each), over env steps:
   3. the critic's value and the imagined lambda return (actor/ret);
   4. the KL (wm/kl) and the actor's entropy (actor/entropy).
 
+A dreamerv3-torch run written by scripts/peer_dreamerv3_torch.py (its FOLDER/peer_logdir/
+metrics.jsonl) is read with the peer's names mapped onto ours (PEER_KEYS), so both
+implementations can be compared in one figure. The peer logs no largest replay reward;
+its value and lambda return are means over its imagined rollouts, as ours are.
+
     python scripts/plot_run_diagnostics.py \\
         --run seed0=results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed0 \\
         --run seed1=results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed1 \\
+        --run peer=results/learn-check/runs/dmc-cheetah-run/dreamerv3-torch/seed0 \\
         --out docs/results/learn-check-80k/diagnostics
 """
 from __future__ import annotations
@@ -37,22 +43,38 @@ PANELS = [  # (title, [(key, label suffix, line style)])
     ("KL and actor entropy", [("wm/kl", "KL", "-"), ("actor/entropy", "entropy", ":")]),
 ]
 NEEDED = sorted({k for _, lines in PANELS for k, _, _ in lines if k != "real_reward"} | set(REAL))
+# dreamerv3-torch's metric names (models.py: tensorstats(value.mode(), "value"), of the lambda
+# returns "target", of the imagined rewards "imag_reward"; "kl" before free bits) -> ours
+PEER_KEYS = {"train_return": "train/return", "train_length": "train/length",
+             "imag_reward_mean": "actor/imag_reward", "value_mean": "critic/value",
+             "target_mean": "actor/ret", "kl": "wm/kl", "actor_entropy": "actor/entropy"}
+PEER_METRICS = Path("peer_logdir") / "metrics.jsonl"
 
 
-def read_metrics(folder: Path) -> list[dict]:
-    """metrics.jsonl rows of a run folder; a half-written last line (a run being written) is
-    skipped, a folder without the file or without the agent's metrics is a UserError."""
-    path = Path(folder) / "metrics.jsonl"
-    if not path.is_file():
-        raise UserError(f"{folder}: no metrics.jsonl (expected a run folder)")
+def _jsonl(path: Path) -> list[dict]:
     rows = []
     for line in path.read_text().splitlines():
         try:
             rows.append(json.loads(line))
-        except json.JSONDecodeError:
+        except json.JSONDecodeError:    # a half-written last line of a run being written
             continue
+    return rows
+
+
+def read_metrics(folder: Path) -> list[dict]:
+    """metrics.jsonl rows of a run folder (ours, or the peer's under our names); a
+    half-written last line is skipped, a folder without the file or without the agent's
+    metrics is a UserError."""
+    path, needed = Path(folder) / "metrics.jsonl", NEEDED
+    if not path.is_file() and (Path(folder) / PEER_METRICS).is_file():
+        path, needed = Path(folder) / PEER_METRICS, sorted(PEER_KEYS.values())
+        rows = [{PEER_KEYS.get(k, k): v for k, v in row.items()} for row in _jsonl(path)]
+    elif path.is_file():
+        rows = _jsonl(path)
+    else:
+        raise UserError(f"{folder}: no metrics.jsonl nor {PEER_METRICS} (expected a run folder)")
     present = set().union(*rows) if rows else set()
-    missing = [k for k in NEEDED if k not in present]
+    missing = [k for k in needed if k not in present]
     if missing:
         raise UserError(f"{path}: no {', '.join(missing)} (a DreamerV3-core run's metrics "
                          f"are expected; valid keys here: {', '.join(sorted(present)) or 'none'})")

@@ -41,3 +41,26 @@ def test_draws_runs_and_refuses_what_is_not_a_run(tmp_path):
         proc = run(*[v for r in bad for v in ("--run", r)], "--out", str(out))
         assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert "train/return" in run("--run", f"x={other}", "--out", str(out)).stderr
+
+
+def test_reads_a_dreamerv3_torch_run_under_our_names(tmp_path):
+    sys.path.insert(0, str(SCRIPT.parent))
+    import plot_run_diagnostics as diag
+
+    logdir = tmp_path / "peer" / "peer_logdir"
+    logdir.mkdir(parents=True)
+    lines = [{"step": 0, "train_return": 7.0, "train_length": 500.0, "train_episodes": 1.0},
+             {"step": 2500, "eval_return": 15.2},
+             {"step": 2500, "kl": 3.6, "actor_entropy": 8.0, "value_mean": 0.1, "target_mean": 0.2,
+              "imag_reward_mean": 0.01, "model_loss": 956.7}]
+    (logdir / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in lines) + "\n")
+    rows = diag.read_metrics(tmp_path / "peer")
+    assert rows[0]["train/return"] == 7.0 and rows[0]["real_reward"] == 7.0 / 500
+    assert rows[2]["wm/kl"] == 3.6 and rows[2]["actor/entropy"] == 8.0
+    assert rows[2]["critic/value"] == 0.1 and rows[2]["actor/ret"] == 0.2
+    assert rows[2]["actor/imag_reward"] == 0.01 and rows[2]["model_loss"] == 956.7
+    out = tmp_path / "diag"
+    proc = run("--run", f"ours={write_run(tmp_path / 'ours')}", "--run", f"peer={tmp_path / 'peer'}",
+               "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
