@@ -8,7 +8,8 @@ Panels, per run (one line each), over env steps:
   2. reward per agent step: real (train/return / train/length, dashed) against the mean
      reward of the imagined rollouts (actor/imag_reward) and the largest reward the reward
      head predicts in a replay batch (wm/reward_pred_mag: a ceiling, not a mean);
-  3. the critic's value and the imagined lambda return (actor/ret);
+  3. the critic's value, the imagined lambda return (actor/ret) and the scale the advantages
+     are divided by (actor/ret_scale: max(1, the 95th - 5th percentile of the returns));
   4. the KL (wm/kl) and the actor's entropy (actor/entropy).
 
 A dreamerv3-torch run written by scripts/peer_dreamerv3_torch.py (its FOLDER/peer_logdir/
@@ -39,10 +40,12 @@ PANELS = [  # (title, [(key, label suffix, line style)])
     ("real training episodes: return", [("train/return", "", "-")]),
     ("reward per agent step", [("real_reward", "real", "--"), ("wm/reward_pred_mag", "model max on replay", "-"),
                                ("actor/imag_reward", "imagined mean", ":")]),
-    ("values in imagination", [("critic/value", "critic value", "-"), ("actor/ret", "lambda return", ":")]),
+    ("values in imagination", [("critic/value", "critic value", "-"), ("actor/ret", "lambda return", ":"),
+                               ("actor/ret_scale", "return scale", "-.")]),
     ("KL and actor entropy", [("wm/kl", "KL", "-"), ("actor/entropy", "entropy", ":")]),
 ]
-NEEDED = sorted({k for _, lines in PANELS for k, _, _ in lines if k != "real_reward"} | set(REAL))
+NEEDED = sorted({k for _, lines in PANELS for k, _, _ in lines
+                 if k not in ("real_reward", "actor/ret_scale")} | set(REAL))
 # dreamerv3-torch's metric names (models.py: tensorstats(value.mode(), "value"), of the lambda
 # returns "target", of the imagined rewards "imag_reward"; "kl" before free bits) -> ours
 PEER_KEYS = {"train_return": "train/return", "train_length": "train/length",
@@ -69,6 +72,9 @@ def read_metrics(folder: Path) -> list[dict]:
     if not path.is_file() and (Path(folder) / PEER_METRICS).is_file():
         path, needed = Path(folder) / PEER_METRICS, sorted(PEER_KEYS.values())
         rows = [{PEER_KEYS.get(k, k): v for k, v in row.items()} for row in _jsonl(path)]
+        for row in rows:                 # its RewardEMA: scale = max(1, EMA_095 - EMA_005)
+            if "EMA_095" in row and "EMA_005" in row:
+                row["actor/ret_scale"] = max(1.0, row["EMA_095"] - row["EMA_005"])
     elif path.is_file():
         rows = _jsonl(path)
     else:

@@ -52,13 +52,15 @@ def test_reads_a_dreamerv3_torch_run_under_our_names(tmp_path):
     lines = [{"step": 0, "train_return": 7.0, "train_length": 500.0, "train_episodes": 1.0},
              {"step": 2500, "eval_return": 15.2},
              {"step": 2500, "kl": 3.6, "actor_entropy": 8.0, "value_mean": 0.1, "target_mean": 0.2,
-              "imag_reward_mean": 0.01, "model_loss": 956.7}]
+              "imag_reward_mean": 0.01, "model_loss": 956.7, "EMA_005": 0.5, "EMA_095": 3.0},
+             {"step": 3500, "EMA_005": 0.0, "EMA_095": 0.2}]
     (logdir / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in lines) + "\n")
     rows = diag.read_metrics(tmp_path / "peer")
     assert rows[0]["train/return"] == 7.0 and rows[0]["real_reward"] == 7.0 / 500
     assert rows[2]["wm/kl"] == 3.6 and rows[2]["actor/entropy"] == 8.0
     assert rows[2]["critic/value"] == 0.1 and rows[2]["actor/ret"] == 0.2
     assert rows[2]["actor/imag_reward"] == 0.01 and rows[2]["model_loss"] == 956.7
+    assert rows[2]["actor/ret_scale"] == 2.5 and rows[3]["actor/ret_scale"] == 1.0   # clamped at 1
     out = tmp_path / "diag"
     proc = run("--run", f"ours={write_run(tmp_path / 'ours')}", "--run", f"peer={tmp_path / 'peer'}",
                "--out", str(out))
