@@ -1,0 +1,163 @@
+"""Is the world model wrong about the states the policy now visits, or only about the actions
+it imagines? A test of model exploitation from a run's checkpoint and replay, no env needed.
+
+For windows of real episodes from the replay (the newest ones, and optionally an earlier
+stretch for contrast), the world model filters `--context` real steps, then predicts
+`--horizon` steps ahead from that posterior state in three ways:
+  teacher-forced  the reward head on the posterior of the real frames (what the reward loss sees);
+  open loop       the prior rolled forward with the *real* actions, no frames (how well the
+                  model predicts the real future of these states);
+  imagined        the prior rolled forward with the *current policy's* sampled actions (what
+                  the actor is trained on: the imagined reward of DreamerV3's rollouts).
+Printed per stretch: the mean reward per agent step of each beside the real one. A model
+that predicts the real future well (open loop ~ real) but imagines far more reward for the
+policy's own actions is being exploited; one that is already wrong in open loop does not
+know these states (too little capacity or data for them).
+
+    python scripts/open_loop_rewards.py --run results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed0 \\
+        --compare-at 64000
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from sd.errors import UserError  # noqa: E402
+
+
+def load_run(folder: Path, device: str = "cpu"):
+    """The agent, replay and config of a run folder's resume checkpoint (ckpt/latest.pt)."""
+    from sd.agent.agent import Agent
+    from sd.agent.checkpoint import load_checkpoint
+    from sd.agent.config import SIZES, RunConfig, flatten, set_value
+    from sd.agent.replay import Replay
+    from sd.methods import load_method
+
+    path = folder / "ckpt" / "latest.pt"
+    if not path.is_file():
+        raise UserError(f"{folder}: no ckpt/latest.pt (a run with `keep_checkpoint: true`, or one "
+                        f"still training, has one)")
+    ckpt = load_checkpoint(path)
+    saved = ckpt["config"]
+    cfg = RunConfig(size=saved["size"])
+    for key, value in SIZES[saved["size"]].items():
+        setattr(cfg.agent, key, value)
+    for key, value in flatten(saved).items():
+        if key != "size":
+            set_value(cfg, key, value)
+    spec = load_method(cfg.method)
+    replay = Replay(cfg.replay_capacity, cfg.replay_chunk, folder / "ckpt" / "replay", cfg.seed)
+    replay.load_state_dict(ckpt["replay"])
+    action_dim = int(replay.latest(1)["action"].shape[-1])
+    agent = Agent(cfg.agent, spec, action_dim, device, cfg.seed)
+    agent.load_full_state(ckpt["agent"])
+    agent.eval()
+    return agent, replay, cfg, int(ckpt["counters"]["step"])
+
+
+def windows(replay, end: int, count: int, length: int) -> dict:
+    """`count` consecutive, non-overlapping windows of `length` transitions ending at absolute
+    index `end` (exclusive), as (count, length, ...) arrays, each window within one episode
+    where possible (windows that cross an episode start are dropped)."""
+    import numpy as np
+
+    starts = [end - (i + 1) * length for i in range(count)]
+    starts = [s for s in starts if s >= replay.start]
+    out: dict[str, list] = {}
+    for s in starts:
+        index = np.arange(s, s + length)
+        chunk_of, offset = np.divmod(index, replay.chunk)
+        win = {key: np.stack([replay.chunks[int(c)][key][o] for c, o in zip(chunk_of, offset)])
+               for key in replay.chunks[int(chunk_of[0])]}
+        if win["is_first"][1:].any():
+            continue
+        win["is_first"][0] = True
+        for key, value in win.items():
+            out.setdefault(key, []).append(value)
+    if not out:
+        raise UserError(f"no whole window of {length} steps before index {end} in the replay")
+    return {key: np.stack(value) for key, value in out.items()}
+
+
+def predict(agent, batch: dict, context: int, horizon: int, seed: int = 0) -> dict:
+    """Mean reward per step over the `horizon` steps after `context` filtered ones: real,
+    teacher-forced, open loop (real actions) and imagined (policy actions)."""
+    import torch
+
+    from sd.agent.agent import to_torch
+    from sd.agent.maths import TwoHot
+
+    wm, bins = agent.wm, agent.wm.bins
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        b = to_torch(batch, agent.device)
+        embed = wm.embed(b)                                                    # (N, T, E)
+        h, z, _, _ = wm.rssm.observe(embed, b["action"], b["is_first"], gen)   # (N, T, D), (N, T, S*C)
+        feat = torch.cat([h, z], -1)
+        tf = TwoHot(wm.reward_head(feat), bins).mean()                         # (N, T)
+        c = context - 1                                                        # the start state
+        real = b["reward"][:, c + 1: c + 1 + horizon]                           # (N, H)
+        results = {"real": real.mean().item(), "teacher_forced": tf[:, c + 1: c + 1 + horizon].mean().item()}
+        for name in ("open_loop", "imagined"):
+            hh, zz, rewards = h[:, c], z[:, c], []
+            for k in range(horizon):
+                if name == "open_loop":
+                    action = b["action"][:, c + k]           # the action taken at step c + k
+                else:
+                    action = agent.ac.policy(torch.cat([hh, zz], -1)).sample(gen)
+                hh, zz, _ = wm.rssm.img_step(hh, zz, action, gen)
+                rewards.append(TwoHot(wm.reward_head(torch.cat([hh, zz], -1)), bins).mean())
+            results[name] = torch.stack(rewards, 1).mean().item()
+    return results
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", required=True, type=Path, help="a run folder with ckpt/latest.pt")
+    p.add_argument("--windows", type=int, default=64, help="windows per stretch (default 64)")
+    p.add_argument("--context", type=int, default=16, help="filtered real steps before predicting")
+    p.add_argument("--horizon", type=int, default=15, help="steps predicted (DreamerV3 imagines 15)")
+    p.add_argument("--compare-at", type=int, action="append", default=[], metavar="ENV_STEP",
+                   help="also the stretch of replay ending at this env step (repeatable)")
+    p.add_argument("--json", type=Path, help="write the table as JSON too")
+    args = p.parse_args(argv)
+    try:
+        if args.context < 1 or args.horizon < 1 or args.windows < 1:
+            raise UserError("--context, --horizon and --windows must be >= 1")
+        from sd.runtime import configure_process
+        configure_process()
+        agent, replay, cfg, step = load_run(args.run)
+        length = args.context + args.horizon
+        ends = [("newest", replay.count)]
+        for env_step in args.compare_at:
+            index = env_step // cfg.action_repeat      # one transition per agent step (~, resets aside)
+            if not replay.start + length <= index <= replay.count:
+                raise UserError(f"--compare-at {env_step}: outside the replay (env steps "
+                                f"{cfg.action_repeat * replay.start}-{cfg.action_repeat * replay.count})")
+            ends.append((f"to {env_step}", index))
+        rows = []
+        for label, end in ends:
+            batch = windows(replay, end, args.windows, length)
+            r = predict(agent, batch, args.context, args.horizon, cfg.seed)
+            rows.append({"stretch": label, "windows": len(batch["reward"]), **r})
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.run}: checkpoint at env step {step}; mean reward per agent step over "
+          f"{args.horizon} steps after {args.context} filtered ones")
+    print(f"{'replay stretch':<16}{'windows':>8}{'real':>9}{'teacher-forced':>16}{'open loop':>11}{'imagined':>10}")
+    for r in rows:
+        print(f"{r['stretch']:<16}{r['windows']:>8}{r['real']:>9.4f}{r['teacher_forced']:>16.4f}"
+              f"{r['open_loop']:>11.4f}{r['imagined']:>10.4f}")
+    if args.json:
+        from sd.atomic import atomic_write_json
+        atomic_write_json(args.json, {"run": str(args.run), "checkpoint_step": step,
+                                      "context": args.context, "horizon": args.horizon, "rows": rows})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
