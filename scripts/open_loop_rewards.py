@@ -14,6 +14,11 @@ that predicts the real future well (open loop ~ real) but imagines far more rewa
 policy's own actions is being exploited; one that is already wrong in open loop does not
 know these states (too little capacity or data for them).
 
+And the critic's calibration on the same stretch's whole episodes: its mean value on the
+filtered real states beside the discounted return the episode actually got from each state
+(bootstrapped with the critic's value at the episode's last state, as the time limit is
+not a terminal). A critic far above that return over-values what the policy now does.
+
     python scripts/open_loop_rewards.py --run results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed0 \\
         --compare-at 64000
 """
@@ -82,6 +87,55 @@ def windows(replay, end: int, count: int, length: int) -> dict:
     return {key: np.stack(value) for key, value in out.items()}
 
 
+def whole_episodes(replay, end: int, count: int) -> list[dict]:
+    """Up to `count` whole episodes (is_first ... is_last) ending before absolute index `end`,
+    newest first, each as (L, ...) arrays."""
+    import numpy as np
+
+    lo = replay.start
+    idx = np.arange(lo, end)
+    chunk_of, offset = np.divmod(idx, replay.chunk)
+    first = np.array([replay.chunks[int(c)]["is_first"][o] for c, o in zip(chunk_of, offset)])
+    bounds = np.append(lo + np.flatnonzero(first), end)
+    out = []
+    for a, b in zip(bounds[::-1][1:], bounds[::-1][:-1]):      # (start, next start), newest first
+        index = np.arange(a, b)
+        c_of, off = np.divmod(index, replay.chunk)
+        ep = {key: np.stack([replay.chunks[int(c)][key][o] for c, o in zip(c_of, off)])
+              for key in replay.chunks[int(c_of[0])]}
+        if ep["is_last"][-1]:
+            out.append(ep)
+        if len(out) == count:
+            break
+    return out
+
+
+def critic_calibration(agent, episodes: list[dict], discount: float, seed: int = 0) -> dict:
+    """Mean critic value on the filtered states of whole episodes, and the mean discounted
+    return from each state (bootstrapped with the critic at the last state)."""
+    import numpy as np
+    import torch
+
+    from sd.agent.agent import to_torch
+    from sd.agent.maths import TwoHot
+
+    wm, gen, values, returns = agent.wm, torch.Generator().manual_seed(seed), [], []
+    with torch.no_grad():
+        for ep in episodes:
+            b = to_torch({k: v[None] for k, v in ep.items()}, agent.device)
+            h, z, _, _ = wm.rssm.observe(wm.embed(b), b["action"], b["is_first"], gen)
+            v = TwoHot(agent.ac.critic(torch.cat([h, z], -1)), wm.bins).mean()[0].numpy()  # (L,)
+            r = ep["reward"].astype(np.float64)                                             # (L,)
+            g = np.empty(len(r))
+            g[-1] = v[-1]
+            for t in range(len(r) - 2, -1, -1):        # G_t = r_{t+1} + discount * G_{t+1}
+                g[t] = r[t + 1] + discount * g[t + 1]
+            values.append(v[:-1])
+            returns.append(g[:-1])
+    return {"critic_value": float(np.concatenate(values).mean()),
+            "episode_return_to_go": float(np.concatenate(returns).mean())}
+
+
 def predict(agent, batch: dict, context: int, horizon: int, seed: int = 0) -> dict:
     """Mean reward per step over the `horizon` steps after `context` filtered ones: real,
     teacher-forced, open loop (real actions) and imagined (policy actions)."""
@@ -122,11 +176,13 @@ def main(argv=None) -> int:
     p.add_argument("--horizon", type=int, default=15, help="steps predicted (DreamerV3 imagines 15)")
     p.add_argument("--compare-at", type=int, action="append", default=[], metavar="ENV_STEP",
                    help="also the stretch of replay ending at this env step (repeatable)")
+    p.add_argument("--episodes", type=int, default=4,
+                   help="whole episodes per stretch for the critic's calibration (0: skip)")
     p.add_argument("--json", type=Path, help="write the table as JSON too")
     args = p.parse_args(argv)
     try:
-        if args.context < 1 or args.horizon < 1 or args.windows < 1:
-            raise UserError("--context, --horizon and --windows must be >= 1")
+        if args.context < 1 or args.horizon < 1 or args.windows < 1 or args.episodes < 0:
+            raise UserError("--context, --horizon and --windows must be >= 1, --episodes >= 0")
         from sd.runtime import configure_process
         configure_process()
         agent, replay, cfg, step = load_run(args.run)
@@ -142,16 +198,22 @@ def main(argv=None) -> int:
         for label, end in ends:
             batch = windows(replay, end, args.windows, length)
             r = predict(agent, batch, args.context, args.horizon, cfg.seed)
+            episodes = whole_episodes(replay, end, args.episodes) if args.episodes else []
+            if episodes:
+                r.update(critic_calibration(agent, episodes, cfg.agent.discount, cfg.seed))
             rows.append({"stretch": label, "windows": len(batch["reward"]), **r})
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{args.run}: checkpoint at env step {step}; mean reward per agent step over "
           f"{args.horizon} steps after {args.context} filtered ones")
-    print(f"{'replay stretch':<16}{'windows':>8}{'real':>9}{'teacher-forced':>16}{'open loop':>11}{'imagined':>10}")
+    print(f"{'replay stretch':<16}{'windows':>8}{'real':>9}{'teacher-forced':>16}{'open loop':>11}"
+          f"{'imagined':>10}{'critic value':>14}{'return-to-go':>14}")
     for r in rows:
+        calib = (f"{r['critic_value']:>14.3f}{r['episode_return_to_go']:>14.3f}"
+                 if "critic_value" in r else "")
         print(f"{r['stretch']:<16}{r['windows']:>8}{r['real']:>9.4f}{r['teacher_forced']:>16.4f}"
-              f"{r['open_loop']:>11.4f}{r['imagined']:>10.4f}")
+              f"{r['open_loop']:>11.4f}{r['imagined']:>10.4f}{calib}")
     if args.json:
         from sd.atomic import atomic_write_json
         atomic_write_json(args.json, {"run": str(args.run), "checkpoint_step": step,

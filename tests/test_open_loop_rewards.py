@@ -1,6 +1,7 @@
 """scripts/open_loop_rewards.py on a tiny real run's checkpoint: its "real" column is the
 replay's own rewards over the predicted steps, the model's three predictions are numbers,
-and bad input is a one-line error."""
+the critic's return-to-go is the episodes' discounted rewards, and bad input is a
+one-line error."""
 import json
 import subprocess
 import sys
@@ -45,6 +46,15 @@ def test_real_column_is_the_replays_rewards(run_folder, tmp_path):
     assert result["real"] == pytest.approx(expected, rel=1e-5)
     assert all(np.isfinite(result[k]) for k in ("teacher_forced", "open_loop", "imagined"))
 
+    episodes = olr.whole_episodes(replay, replay.count, 3)
+    assert len(episodes) >= 2                                  # 50-step episodes, >= 200 env steps
+    for ep in episodes:
+        assert ep["is_first"][0] and ep["is_last"][-1] and not ep["is_first"][1:].any()
+    myopic = olr.critic_calibration(agent, episodes, discount=0.0)      # G_t = r_{t+1}
+    rewards = np.concatenate([ep["reward"][1:] for ep in episodes])
+    assert myopic["episode_return_to_go"] == pytest.approx(float(rewards.mean()), rel=1e-6)
+    assert np.isfinite(olr.critic_calibration(agent, episodes, discount=0.997)["critic_value"])
+
     out = tmp_path / "olr.json"
     proc = script("--run", run_folder, "--windows", 4, "--context", context, "--horizon", horizon,
                   "--compare-at", 100, "--json", out)
@@ -52,7 +62,8 @@ def test_real_column_is_the_replays_rewards(run_folder, tmp_path):
     table = json.loads(out.read_text())
     assert [r["stretch"] for r in table["rows"]] == ["newest", "to 100"]
     assert table["rows"][0]["real"] == pytest.approx(expected, rel=1e-5)
-    assert "open loop" in proc.stdout and "imagined" in proc.stdout
+    assert "open loop" in proc.stdout and "return-to-go" in proc.stdout
+    assert "critic_value" in table["rows"][0]
 
 
 def test_bad_input_is_one_line(run_folder, tmp_path):
