@@ -16,7 +16,7 @@ PY=${PY:-.venv/bin/python}
 rm -rf "$CARRY" && mkdir -p "$CARRY/whl" "$CARRY/gl"
 pin() { grep -i "^$1==" requirements.lock | head -1; }
 for name in mujoco dm_control dm-env dm-tree glfw PyOpenGL; do
-  spec=$(pin "$name"); [ -n "$spec" ] || { echo "error: $name is not pinned in requirements.lock" >&2; exit 1; }
+  spec=$(pin "$name" || true); [ -n "$spec" ] || { echo "error: $name is not pinned in requirements.lock" >&2; exit 1; }
   "$PY" -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
       --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_24_x86_64 \
       --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform any \

@@ -15,9 +15,11 @@ policy's own actions is being exploited; one that is already wrong in open loop 
 know these states (too little capacity or data for them).
 
 And the critic's calibration on the same stretch's whole episodes: its mean value on the
-filtered real states beside the discounted return the episode actually got from each state
-(bootstrapped with the critic's value at the episode's last state, as the time limit is
-not a terminal). A critic far above that return over-values what the policy now does.
+filtered real states beside the discounted return the episode actually got from each state,
+continued past the time limit (not a terminal) with the critic's value at the last state
+(a lower bound when the critic under-estimates) or with the episode's mean reward per step
+(critic-free). The critic values the current policy: compare it on the newest episodes.
+The replay is read, never changed (a run may still be training on it).
 
     python scripts/open_loop_rewards.py --run results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed0 \\
         --compare-at 64000
@@ -55,12 +57,36 @@ def load_run(folder: Path, device: str = "cpu"):
             set_value(cfg, key, value)
     spec = load_method(cfg.method)
     replay = Replay(cfg.replay_capacity, cfg.replay_chunk, folder / "ckpt" / "replay", cfg.seed)
-    replay.load_state_dict(ckpt["replay"])
+    try:   # read-only: a run still training has chunk files past its checkpoint; keep them
+        replay.load_state_dict(ckpt["replay"], prune=False)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UserError(f"cannot read the replay in {folder / 'ckpt' / 'replay'} ({exc})") from None
     action_dim = int(replay.latest(1)["action"].shape[-1])
     agent = Agent(cfg.agent, spec, action_dim, device, cfg.seed)
-    agent.load_full_state(ckpt["agent"])
+    agent.load_state_dict(ckpt["agent"]["modules"])   # the networks only (no optimiser, no RNG)
     agent.eval()
-    return agent, replay, cfg, int(ckpt["counters"]["step"])
+    return agent, replay, cfg, ckpt["counters"]
+
+
+def replay_index_at(replay, decisions: int, action_repeat: int, env_step: int) -> int:
+    """The absolute replay index just past the transitions of the first `env_step` env steps
+    (and past an episode's final transition that ends exactly there). Every transition but
+    an episode's last one (`is_last`, no action) is one agent step, and the checkpoint's
+    `decisions` counts the agent steps up to `replay.count`."""
+    import numpy as np
+
+    idx = np.arange(replay.start, replay.count)
+    chunk_of, offset = np.divmod(idx, replay.chunk)
+    last = np.array([bool(replay.chunks[int(c)]["is_last"][o]) for c, o in zip(chunk_of, offset)])
+    acted_from = np.cumsum((~last)[::-1])[::-1]        # agent steps in [i, count), i = idx
+    steps_before = decisions - acted_from               # agent steps before transition i
+    hits = np.flatnonzero(steps_before * action_repeat >= env_step)
+    if not len(hits):
+        return replay.count
+    i = int(hits[0])
+    if i < len(last) and last[i]:
+        i += 1                                          # the episode ending there, included
+    return replay.start + i
 
 
 def windows(replay, end: int, count: int, length: int) -> dict:
@@ -110,30 +136,47 @@ def whole_episodes(replay, end: int, count: int) -> list[dict]:
     return out
 
 
+def discounted_to_go(rewards, bootstrap: float, discount: float):
+    """G_t = r_{t+1} + discount * G_{t+1} for t < L-1, with G_{L-1} = bootstrap: (L-1,)."""
+    import numpy as np
+
+    g = np.empty(len(rewards))
+    g[-1] = bootstrap
+    for t in range(len(rewards) - 2, -1, -1):
+        g[t] = rewards[t + 1] + discount * g[t + 1]
+    return g[:-1]
+
+
 def critic_calibration(agent, episodes: list[dict], discount: float, seed: int = 0) -> dict:
-    """Mean critic value on the filtered states of whole episodes, and the mean discounted
-    return from each state (bootstrapped with the critic at the last state)."""
+    """The critic's mean value on the filtered states of whole episodes beside the discounted
+    return each state actually got, continued past the time limit (not a terminal) two
+    ways: with the critic's own value at the last state (`return_to_go_critic`: a lower
+    bound on the truth when the critic under-estimates, since about half of each return is
+    that bootstrap at discount 0.997 and 500-step episodes), and as if the episode's mean
+    reward per step went on for ever (`return_to_go_stationary`: independent of the critic)."""
     import numpy as np
     import torch
 
     from sd.agent.agent import to_torch
     from sd.agent.maths import TwoHot
+    from sd.agent.world_model import autocast
 
-    wm, gen, values, returns = agent.wm, torch.Generator().manual_seed(seed), [], []
-    with torch.no_grad():
+    wm, gen = agent.wm, torch.Generator().manual_seed(seed)
+    values, by_critic, stationary = [], [], []
+    with torch.no_grad(), autocast(agent.cfg, torch.device(agent.device)):
         for ep in episodes:
             b = to_torch({k: v[None] for k, v in ep.items()}, agent.device)
             h, z, _, _ = wm.rssm.observe(wm.embed(b), b["action"], b["is_first"], gen)
-            v = TwoHot(agent.ac.critic(torch.cat([h, z], -1)), wm.bins).mean()[0].numpy()  # (L,)
-            r = ep["reward"].astype(np.float64)                                             # (L,)
-            g = np.empty(len(r))
-            g[-1] = v[-1]
-            for t in range(len(r) - 2, -1, -1):        # G_t = r_{t+1} + discount * G_{t+1}
-                g[t] = r[t + 1] + discount * g[t + 1]
+            v = TwoHot(agent.ac.critic(torch.cat([h, z], -1)).float(), wm.bins).mean()[0].numpy()  # (L,)
+            r = ep["reward"].astype(np.float64)                                                   # (L,)
+            alive = 0.0 if ep["is_terminal"][-1] else 1.0
             values.append(v[:-1])
-            returns.append(g[:-1])
+            by_critic.append(discounted_to_go(r, alive * float(v[-1]), discount))
+            mean_reward = r[1:].mean()
+            stationary.append(discounted_to_go(r, alive * mean_reward / (1 - discount), discount))
     return {"critic_value": float(np.concatenate(values).mean()),
-            "episode_return_to_go": float(np.concatenate(returns).mean())}
+            "return_to_go_critic": float(np.concatenate(by_critic).mean()),
+            "return_to_go_stationary": float(np.concatenate(stationary).mean())}
 
 
 def predict(agent, batch: dict, context: int, horizon: int, seed: int = 0) -> dict:
@@ -144,14 +187,16 @@ def predict(agent, batch: dict, context: int, horizon: int, seed: int = 0) -> di
     from sd.agent.agent import to_torch
     from sd.agent.maths import TwoHot
 
+    from sd.agent.world_model import autocast
+
     wm, bins = agent.wm, agent.wm.bins
     gen = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
+    with torch.no_grad(), autocast(agent.cfg, torch.device(agent.device)):
         b = to_torch(batch, agent.device)
         embed = wm.embed(b)                                                    # (N, T, E)
         h, z, _, _ = wm.rssm.observe(embed, b["action"], b["is_first"], gen)   # (N, T, D), (N, T, S*C)
         feat = torch.cat([h, z], -1)
-        tf = TwoHot(wm.reward_head(feat), bins).mean()                         # (N, T)
+        tf = TwoHot(wm.reward_head(feat).float(), bins).mean()                 # (N, T)
         c = context - 1                                                        # the start state
         real = b["reward"][:, c + 1: c + 1 + horizon]                           # (N, H)
         results = {"real": real.mean().item(), "teacher_forced": tf[:, c + 1: c + 1 + horizon].mean().item()}
@@ -163,7 +208,7 @@ def predict(agent, batch: dict, context: int, horizon: int, seed: int = 0) -> di
                 else:
                     action = agent.ac.policy(torch.cat([hh, zz], -1)).sample(gen)
                 hh, zz, _ = wm.rssm.img_step(hh, zz, action, gen)
-                rewards.append(TwoHot(wm.reward_head(torch.cat([hh, zz], -1)), bins).mean())
+                rewards.append(TwoHot(wm.reward_head(torch.cat([hh, zz], -1)).float(), bins).mean())
             results[name] = torch.stack(rewards, 1).mean().item()
     return results
 
@@ -185,14 +230,15 @@ def main(argv=None) -> int:
             raise UserError("--context, --horizon and --windows must be >= 1, --episodes >= 0")
         from sd.runtime import configure_process
         configure_process()
-        agent, replay, cfg, step = load_run(args.run)
+        agent, replay, cfg, counters = load_run(args.run)
+        step = int(counters["step"])
         length = args.context + args.horizon
         ends = [("newest", replay.count)]
         for env_step in args.compare_at:
-            index = env_step // cfg.action_repeat      # one transition per agent step (~, resets aside)
-            if not replay.start + length <= index <= replay.count:
-                raise UserError(f"--compare-at {env_step}: outside the replay (env steps "
-                                f"{cfg.action_repeat * replay.start}-{cfg.action_repeat * replay.count})")
+            index = replay_index_at(replay, int(counters["decisions"]), cfg.action_repeat, env_step)
+            if not (0 < env_step <= step and index >= replay.start + length):
+                raise UserError(f"--compare-at {env_step}: outside the replay (env steps up to "
+                                f"{step}, at least {length} transitions in)")
             ends.append((f"to {env_step}", index))
         rows = []
         for label, end in ends:
@@ -208,10 +254,10 @@ def main(argv=None) -> int:
     print(f"{args.run}: checkpoint at env step {step}; mean reward per agent step over "
           f"{args.horizon} steps after {args.context} filtered ones")
     print(f"{'replay stretch':<16}{'windows':>8}{'real':>9}{'teacher-forced':>16}{'open loop':>11}"
-          f"{'imagined':>10}{'critic value':>14}{'return-to-go':>14}")
+          f"{'imagined':>10}{'critic value':>14}{'to-go (critic)':>16}{'to-go (stat.)':>15}")
     for r in rows:
-        calib = (f"{r['critic_value']:>14.3f}{r['episode_return_to_go']:>14.3f}"
-                 if "critic_value" in r else "")
+        calib = (f"{r['critic_value']:>14.3f}{r['return_to_go_critic']:>16.3f}{r['return_to_go_stationary']:>15.3f}"
+                 if "critic_value" in r else "   (no whole episode in this stretch)")
         print(f"{r['stretch']:<16}{r['windows']:>8}{r['real']:>9.4f}{r['teacher_forced']:>16.4f}"
               f"{r['open_loop']:>11.4f}{r['imagined']:>10.4f}{calib}")
     if args.json:

@@ -568,8 +568,8 @@ def _train(args, out: Path, logdir: Path, target: int) -> tuple[int, bool]:
 def check_resumable(logdir: Path) -> None:
     """The peer saves latest.pt only at the end of each eval_every block, but it counts its
     step from the episodes in train_eps/ (dreamer.py:222). Stopped before its first save, a
-    rerun would train a fresh agent from that step on the old replay, without prefill or
-    pretraining: a run that is neither a resume nor a fresh start. Refuse it."""
+    rerun would train a fresh agent from that step on the old replay, without the prefill
+    it skips as already done: a run that is neither a resume nor a fresh start. Refuse it."""
     episodes = sorted((logdir / "train_eps").glob("*.npz")) if (logdir / "train_eps").is_dir() else []
     if episodes and not (logdir / "latest.pt").is_file():
         raise UsageError(f"{logdir} holds {len(episodes)} train episodes but no latest.pt (stopped "

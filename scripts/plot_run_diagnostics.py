@@ -15,7 +15,8 @@ Panels, per run (one line each), over env steps:
 A dreamerv3-torch run written by scripts/peer_dreamerv3_torch.py (its FOLDER/peer_logdir/
 metrics.jsonl) is read with the peer's names mapped onto ours (PEER_KEYS), so both
 implementations can be compared in one figure. The peer logs no largest replay reward;
-its value and lambda return are means over its imagined rollouts, as ours are.
+its value and lambda return are means over its imagined rollouts, as ours are; its
+imagined reward mean also counts the rollout's start state (1 of its 15 steps), ours not.
 
     python scripts/plot_run_diagnostics.py \\
         --run seed0=results/learn-check/runs/dmc-cheetah-run/dreamer-star/seed0 \\

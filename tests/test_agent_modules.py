@@ -270,3 +270,10 @@ def test_replay_capacity_and_persistence(tmp_path):
     for k in want:
         np.testing.assert_array_equal(got[k], want[k])
     assert expected["reward"].shape == (4, 8)
+
+    # a reader of a run still training (an older checkpoint, newer chunk files) leaves them
+    older = {**state, "count": 90, "partial": {}}             # chunks 3-4 full; 5 came after it
+    Replay(capacity=40, chunk=16, directory=tmp_path, seed=0).load_state_dict(older, prune=False)
+    assert len(list(tmp_path.glob("*.npz"))) == 3
+    Replay(capacity=40, chunk=16, directory=tmp_path, seed=0).load_state_dict(older)   # a resume prunes
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["000003.npz", "000004.npz"]

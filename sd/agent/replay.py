@@ -111,8 +111,11 @@ class Replay:
         return {"count": self.count, "chunk": self.chunk, "capacity": self.capacity,
                 "partial": partial, "rng": self.rng.bit_generator.state}
 
-    def load_state_dict(self, state: dict) -> None:
-        """Restore from a checkpoint: full chunks from the directory, the rest inline."""
+    def load_state_dict(self, state: dict, prune: bool = True) -> None:
+        """Restore from a checkpoint: full chunks from the directory, the rest inline. A
+        resume (`prune`) deletes chunk files past the checkpoint (written after it, and
+        written again as the run goes on); a reader of a run that may still be training
+        passes prune=False and leaves the folder as it is."""
         if state["chunk"] != self.chunk:
             raise ValueError(f"replay chunk size {state['chunk']} != {self.chunk}")
         self.chunks.clear()
@@ -131,7 +134,7 @@ class Replay:
             for k, v in partial.items():
                 arrays[k][:len(v)] = v
             self.chunks[full] = arrays
-        if self.directory:                                        # stale files past the checkpoint
+        if self.directory and prune:                              # stale files past the checkpoint
             for path in self.directory.glob("*.npz"):
                 stem = path.name.split(".")[0]
                 if stem.isdigit() and not first <= int(stem) < full:
