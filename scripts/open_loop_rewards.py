@@ -39,7 +39,7 @@ def load_run(folder: Path, device: str = "cpu"):
     """The agent, replay and config of a run folder's resume checkpoint (ckpt/latest.pt)."""
     from sd.agent.agent import Agent
     from sd.agent.checkpoint import load_checkpoint
-    from sd.agent.config import SIZES, RunConfig, flatten, set_value
+    from sd.agent.config import config_from_values
     from sd.agent.replay import Replay
     from sd.methods import load_method
 
@@ -48,13 +48,7 @@ def load_run(folder: Path, device: str = "cpu"):
         raise UserError(f"{folder}: no ckpt/latest.pt (a run with `keep_checkpoint: true`, or one "
                         f"still training, has one)")
     ckpt = load_checkpoint(path)
-    saved = ckpt["config"]
-    cfg = RunConfig(size=saved["size"])
-    for key, value in SIZES[saved["size"]].items():
-        setattr(cfg.agent, key, value)
-    for key, value in flatten(saved).items():
-        if key != "size":
-            set_value(cfg, key, value)
+    cfg = config_from_values(ckpt["config"], ckpt["config"]["size"])
     spec = load_method(cfg.method)
     replay = Replay(cfg.replay_capacity, cfg.replay_chunk, folder / "ckpt" / "replay", cfg.seed)
     try:   # read-only: a run still training has chunk files past its checkpoint; keep them
@@ -75,9 +69,7 @@ def replay_index_at(replay, decisions: int, action_repeat: int, env_step: int) -
     `decisions` counts the agent steps up to `replay.count`."""
     import numpy as np
 
-    idx = np.arange(replay.start, replay.count)
-    chunk_of, offset = np.divmod(idx, replay.chunk)
-    last = np.array([bool(replay.chunks[int(c)]["is_last"][o]) for c, o in zip(chunk_of, offset)])
+    last = replay.gather(np.arange(replay.start, replay.count), ["is_last"])["is_last"].astype(bool)
     acted_from = np.cumsum((~last)[::-1])[::-1]        # agent steps in [i, count), i = idx
     steps_before = decisions - acted_from               # agent steps before transition i
     hits = np.flatnonzero(steps_before * action_repeat >= env_step)
@@ -99,10 +91,7 @@ def windows(replay, end: int, count: int, length: int) -> dict:
     starts = [s for s in starts if s >= replay.start]
     out: dict[str, list] = {}
     for s in starts:
-        index = np.arange(s, s + length)
-        chunk_of, offset = np.divmod(index, replay.chunk)
-        win = {key: np.stack([replay.chunks[int(c)][key][o] for c, o in zip(chunk_of, offset)])
-               for key in replay.chunks[int(chunk_of[0])]}
+        win = replay.gather(np.arange(s, s + length))
         if win["is_first"][1:].any():
             continue
         win["is_first"][0] = True
@@ -119,16 +108,11 @@ def whole_episodes(replay, end: int, count: int) -> list[dict]:
     import numpy as np
 
     lo = replay.start
-    idx = np.arange(lo, end)
-    chunk_of, offset = np.divmod(idx, replay.chunk)
-    first = np.array([replay.chunks[int(c)]["is_first"][o] for c, o in zip(chunk_of, offset)])
+    first = replay.gather(np.arange(lo, end), ["is_first"])["is_first"]
     bounds = np.append(lo + np.flatnonzero(first), end)
     out = []
     for a, b in zip(bounds[::-1][1:], bounds[::-1][:-1]):      # (start, next start), newest first
-        index = np.arange(a, b)
-        c_of, off = np.divmod(index, replay.chunk)
-        ep = {key: np.stack([replay.chunks[int(c)][key][o] for c, o in zip(c_of, off)])
-              for key in replay.chunks[int(c_of[0])]}
+        ep = replay.gather(np.arange(a, b))
         if ep["is_last"][-1]:
             out.append(ep)
         if len(out) == count:
@@ -137,14 +121,16 @@ def whole_episodes(replay, end: int, count: int) -> list[dict]:
 
 
 def discounted_to_go(rewards, bootstrap: float, discount: float):
-    """G_t = r_{t+1} + discount * G_{t+1} for t < L-1, with G_{L-1} = bootstrap: (L-1,)."""
-    import numpy as np
+    """G_t = r_{t+1} + discount * G_{t+1} for t < L-1, with G_{L-1} = bootstrap: (L-1,).
+    The agent's own lambda_returns at lambda 1 (only the bootstrap value enters)."""
+    import torch
 
-    g = np.empty(len(rewards))
-    g[-1] = bootstrap
-    for t in range(len(rewards) - 2, -1, -1):
-        g[t] = rewards[t + 1] + discount * g[t + 1]
-    return g[:-1]
+    from sd.agent.maths import lambda_returns
+
+    reward = torch.as_tensor(rewards[1:], dtype=torch.float64)[:, None]     # (L-1, 1)
+    value = torch.zeros(len(rewards), 1, dtype=torch.float64)
+    value[-1] = bootstrap
+    return lambda_returns(reward, value, torch.full_like(reward, discount), 1.0)[:, 0].numpy()
 
 
 def critic_calibration(agent, episodes: list[dict], discount: float, seed: int = 0) -> dict:

@@ -86,6 +86,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from sd.agent.runlog import read_live_jsonl  # noqa: E402  (light: no torch)
+
 PEER = "NM512/dreamerv3-torch"
 PEER_BASE = ("defaults", "dmc_vision")     # configs.yaml sections the peer's DMC runs use
 LOGDIR = "peer_logdir"
@@ -334,25 +336,6 @@ def parse_peer_sets(items) -> dict:
 
 # ---------------------------------------------------------------------------- converter
 
-def _read_jsonl(path: Path) -> list[dict]:
-    """Rows of a JSONL log that may still be written: a last line that does not parse (a
-    half-written append) is left out; a bad line before it is an error."""
-    lines = path.read_text().split("\n")
-    rows = []
-    for lineno, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if all(not rest.strip() for rest in lines[lineno:]):
-                break                             # the last line, half written
-            raise ValueError(f"{path}:{lineno}: not JSON") from None
-        if isinstance(row, dict):
-            rows.append(row)
-    return rows
-
-
 def _episode_returns(eval_dir: Path) -> list[float]:
     """Returns of the saved eval episodes in the order they were played (file name starts
     with the reset time to the second; ties by modification time)."""
@@ -382,7 +365,7 @@ def convert(peer_metrics_path, eval_dir=None) -> list[dict]:
     `returns` lists each episode's return when eval_episodes consecutive saved episodes
     average to the logged eval_return; otherwise it is [return_mean]."""
     rows: list[dict] = []
-    for row in _read_jsonl(Path(peer_metrics_path)):
+    for row in read_live_jsonl(Path(peer_metrics_path)):
         if "eval_return" not in row or "step" not in row:
             continue
         step = int(row["step"])
@@ -512,7 +495,7 @@ def _refresh(out: Path, logdir: Path) -> list[dict]:
 
 def _last_step(logdir: Path) -> int | None:
     try:
-        rows = _read_jsonl(logdir / "metrics.jsonl")
+        rows = read_live_jsonl(logdir / "metrics.jsonl")
     except (OSError, ValueError):
         return None
     return int(rows[-1]["step"]) if rows and "step" in rows[-1] else None

@@ -27,13 +27,13 @@ imagined reward mean also counts the rollout's start state (1 of its 15 steps), 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from sd.atomic import atomic_save_figure  # noqa: E402
+from sd.agent.runlog import read_live_jsonl  # noqa: E402
 from sd.errors import UserError  # noqa: E402
 
 REAL = ("train/return", "train/length")
@@ -55,14 +55,11 @@ PEER_KEYS = {"train_return": "train/return", "train_length": "train/length",
 PEER_METRICS = Path("peer_logdir") / "metrics.jsonl"
 
 
-def _jsonl(path: Path) -> list[dict]:
-    rows = []
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:    # a half-written last line of a run being written
-            continue
-    return rows
+def _read(path: Path) -> list[dict]:
+    try:
+        return read_live_jsonl(path)      # a half-written last line is left out
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
 
 def read_metrics(folder: Path) -> list[dict]:
@@ -72,12 +69,12 @@ def read_metrics(folder: Path) -> list[dict]:
     path, needed = Path(folder) / "metrics.jsonl", NEEDED
     if not path.is_file() and (Path(folder) / PEER_METRICS).is_file():
         path, needed = Path(folder) / PEER_METRICS, sorted(PEER_KEYS.values())
-        rows = [{PEER_KEYS.get(k, k): v for k, v in row.items()} for row in _jsonl(path)]
+        rows = [{PEER_KEYS.get(k, k): v for k, v in row.items()} for row in _read(path)]
         for row in rows:                 # its RewardEMA: scale = max(1, EMA_095 - EMA_005)
             if "EMA_095" in row and "EMA_005" in row:
                 row["actor/ret_scale"] = max(1.0, row["EMA_095"] - row["EMA_005"])
     elif path.is_file():
-        rows = _jsonl(path)
+        rows = _read(path)
     else:
         raise UserError(f"{folder}: no metrics.jsonl nor {PEER_METRICS} (expected a run folder)")
     present = set().union(*rows) if rows else set()

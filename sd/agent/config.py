@@ -152,19 +152,26 @@ def load_config_file(path: str) -> dict:
     return values
 
 
-def make_config(size: str | None = None, sets: list[str] | tuple = (), config_file: str | None = None,
-                **run_fields) -> RunConfig:
-    """Resolve a run config: defaults <- size preset <- config file <- run_fields <- --set."""
-    file_values = load_config_file(config_file) if config_file else {}
-    size = size or file_values.get("size") or "s"      # --size beats the file beats S
+def config_from_values(values: dict, size: str) -> RunConfig:
+    """Defaults <- the size preset <- `values` (nested or dotted keys; a `size` key among
+    them is ignored): a run's config from a file, or from a checkpoint's `config`."""
     if size not in SIZES:
         raise unknown("size", size, SIZES)
     cfg = RunConfig(size=size)
     for key, value in SIZES[size].items():
         setattr(cfg.agent, key, value)
-    for key, value in flatten(file_values).items():
+    for key, value in flatten(values).items():
         if key != "size":
             set_value(cfg, key, value)
+    return cfg
+
+
+def make_config(size: str | None = None, sets: list[str] | tuple = (), config_file: str | None = None,
+                **run_fields) -> RunConfig:
+    """Resolve a run config: defaults <- size preset <- config file <- run_fields <- --set."""
+    file_values = load_config_file(config_file) if config_file else {}
+    size = size or file_values.get("size") or "s"      # --size beats the file beats S
+    cfg = config_from_values(file_values, size)
     for key, value in run_fields.items():
         if value is not None:
             set_value(cfg, key, value)

@@ -72,32 +72,35 @@ class Replay:
         if len(self) < length:
             raise ValueError(f"replay holds {len(self)} transitions, need {length}")
         starts = self.rng.integers(self.start, self.count - length + 1, size=batch)
-        index = starts[:, None] + np.arange(length)[None]        # (B, T) absolute
-        out = {}
+        out = self.gather(starts[:, None] + np.arange(length)[None])   # (B, T) absolute
+        if "is_first" in out:
+            out["is_first"][:, 0] = True
+        return out
+
+    def gather(self, index, keys=None) -> dict:
+        """The stored transitions at absolute indices `index` (any shape, all within
+        [start, count)) as arrays of shape index.shape + the key's shape; `keys` limits
+        which. Draws no random numbers and leaves is_first as stored."""
+        index = np.asarray(index)
         chunk_of, offset = np.divmod(index, self.chunk)
-        keys = next(iter(self.chunks.values())).keys()
-        # which chunk serves which (b, t): the same for every key, so grouped once
+        keys = keys or next(iter(self.chunks.values())).keys()
+        # which chunk serves which index: the same for every key, so grouped once
         groups = [(self.chunks[int(c)], sel, offset[sel])
                   for c in np.unique(chunk_of) for sel in [chunk_of == c]]
+        out = {}
         for key in keys:
-            first = self.chunks[int(chunk_of.min())][key]
-            arr = np.empty((batch, length, *first.shape[1:]), first.dtype)
+            first = groups[0][0][key]
+            arr = np.empty((*index.shape, *first.shape[1:]), first.dtype)
             for chunk, sel, where in groups:
                 arr[sel] = chunk[key][where]
             out[key] = arr
-        if "is_first" in out:
-            out["is_first"][:, 0] = True
         return out
 
     def latest(self, length: int) -> dict:
         """The most recent window of `length` transitions as (1, T, ...) arrays; draws no
         random numbers (used for qualitative dumps without disturbing training)."""
         length = min(length, len(self))
-        index = np.arange(self.count - length, self.count)
-        chunk_of, offset = np.divmod(index, self.chunk)
-        keys = next(iter(self.chunks.values())).keys()
-        out = {key: np.stack([self.chunks[int(c)][key][o] for c, o in zip(chunk_of, offset)])[None]
-               for key in keys}
+        out = self.gather(np.arange(self.count - length, self.count)[None])
         if "is_first" in out:
             out["is_first"][:, 0] = True
         return out

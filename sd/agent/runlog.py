@@ -19,6 +19,26 @@ from sd.runtime import configure_process
 LOG_FILES = ("metrics.jsonl", "eval.jsonl")
 
 
+def read_live_jsonl(path: Path) -> list[dict]:
+    """Rows of a JSONL log that may still be written (ours or a peer's): a last line that
+    does not parse (a half-written append) is left out; a bad line before it is a
+    ValueError naming the file and line."""
+    lines = Path(path).read_text().split("\n")
+    rows = []
+    for lineno, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if all(not rest.strip() for rest in lines[lineno:]):
+                break                             # the last line, half written
+            raise ValueError(f"{path}:{lineno}: not JSON") from None
+        if isinstance(row, dict):
+            rows.append(row)
+    return rows
+
+
 def clean(value):
     """JSON-safe: NaN/inf -> None, numpy/torch scalars -> float, recursively for lists."""
     if isinstance(value, (list, tuple)):
