@@ -186,16 +186,11 @@ def predict(agent, batch: dict, context: int, horizon: int, seed: int = 0) -> di
         c = context - 1                                                        # the start state
         real = b["reward"][:, c + 1: c + 1 + horizon]                           # (N, H)
         results = {"real": real.mean().item(), "teacher_forced": tf[:, c + 1: c + 1 + horizon].mean().item()}
-        for name in ("open_loop", "imagined"):
-            hh, zz, rewards = h[:, c], z[:, c], []
-            for k in range(horizon):
-                if name == "open_loop":
-                    action = b["action"][:, c + k]           # the action taken at step c + k
-                else:
-                    action = agent.ac.policy(torch.cat([hh, zz], -1)).sample(gen)
-                hh, zz, _ = wm.rssm.img_step(hh, zz, action, gen)
-                rewards.append(TwoHot(wm.reward_head(torch.cat([hh, zz], -1)).float(), bins).mean())
-            results[name] = torch.stack(rewards, 1).mean().item()
+        given = {"open_loop": b["action"][:, c: c + horizon].transpose(0, 1),  # (H, N, A): taken at c + k
+                 "imagined": None}                                          # the policy's samples
+        for name, actions in given.items():
+            feats, _, _ = agent.ac.imagine(wm, h[:, c], z[:, c], gen, horizon, actions)  # (H+1, N, F)
+            results[name] = TwoHot(wm.reward_head(feats[1:]).float(), bins).mean().mean().item()
     return results
 
 

@@ -137,6 +137,34 @@ def test_agent_update_and_act():
     assert torch.equal(h, h3) and torch.equal(z, z3) and not np.allclose(a2, a3)
 
 
+def test_imagine_with_the_policy_or_given_actions():
+    agent = Agent(tiny(), load_method("dreamer"), A, seed=0)
+    wm, ac, n = agent.wm, agent.ac, 4
+    h, z = torch.randn(n, wm.rssm.deter), torch.zeros(n, wm.rssm.stoch * wm.rssm.classes)
+    with torch.no_grad():
+        feats, actions, ents = ac.imagine(wm, h, z, torch.Generator().manual_seed(1))
+        H = ac.cfg.imag_horizon
+        assert feats.shape[0] == H + 1 and actions.shape == (H, n, A) and ents.shape == (H, n)
+        g = torch.Generator().manual_seed(1)                       # the same rollout by hand
+        hh, zz = h, z
+        for t in range(H):
+            torch.testing.assert_close(ac.policy(torch.cat([hh, zz], -1)).sample(g), actions[t])
+            hh, zz, _ = wm.rssm.img_step(hh, zz, actions[t], g)
+        torch.testing.assert_close(feats[-1], torch.cat([hh, zz], -1))
+        # open loop: the given actions, no policy draws
+        given = torch.rand(H, n, A) * 2 - 1
+        looped, taken, none = ac.imagine(wm, h, z, torch.Generator().manual_seed(2), actions=given)
+        assert none is None and torch.equal(taken, given)
+        g, hh, zz = torch.Generator().manual_seed(2), h, z
+        for t in range(H):
+            hh, zz, _ = wm.rssm.img_step(hh, zz, given[t], g)
+        torch.testing.assert_close(looped[-1], torch.cat([hh, zz], -1))
+        short, _, _ = ac.imagine(wm, h, z, torch.Generator().manual_seed(1), horizon=3)
+        torch.testing.assert_close(short, feats[:4])                 # a prefix of the same rollout
+        few, _, _ = ac.imagine(wm, h, z, torch.Generator().manual_seed(1), horizon=9, actions=actions[:2])
+        assert few.shape[0] == 3                                      # as many steps as actions given
+
+
 def masked_by_hand(image, mask):
     """(H,W,3) uint8 -> (3,H,W) float32 in [-0.5, 0.5], black (-0.5) outside mask."""
     x = image.astype(np.float64) / 255.0 - 0.5

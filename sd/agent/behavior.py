@@ -43,18 +43,27 @@ class ActorCritic(nn.Module):
         mean, std = self.actor(feat).float().chunk(2, -1)
         return BoundedNormal(mean, std, self.cfg.actor_minstd, self.cfg.actor_maxstd)
 
-    def imagine(self, wm, h, z, generator=None):
-        """Roll out the actor from start states h (N, D), z (N, S*C) for H steps.
-        Returns feats (H+1, N, F), actions (H, N, A), policy entropies (H, N)."""
-        feats, actions, ents = [torch.cat([h, z], -1)], [], []
-        for _ in range(self.cfg.imag_horizon):
-            dist = self.policy(feats[-1].detach())
-            action = dist.sample(generator)
+    def imagine(self, wm, h, z, generator=None, horizon=None, actions=None):
+        """Roll the prior forward from start states h (N, D), z (N, S*C) for `horizon` steps
+        (default cfg.imag_horizon) with the actor's sampled actions -- or, open loop, with
+        given `actions` (H, N, A) (scripts/open_loop_rewards.py compares the two).
+        Returns feats (H+1, N, F), actions (H, N, A), policy entropies (H, N) (None when
+        the actions were given)."""
+        horizon = self.cfg.imag_horizon if horizon is None else horizon
+        if actions is not None:
+            horizon = min(horizon, len(actions))
+        feats, taken, ents = [torch.cat([h, z], -1)], [], []
+        for t in range(horizon):
+            if actions is None:
+                dist = self.policy(feats[-1].detach())
+                action = dist.sample(generator)
+                ents.append(dist.entropy())
+            else:
+                action = actions[t]
             h, z, _ = wm.rssm.img_step(h, z, action, generator)
             feats.append(torch.cat([h, z], -1))
-            actions.append(action)
-            ents.append(dist.entropy())
-        return torch.stack(feats), torch.stack(actions), torch.stack(ents)
+            taken.append(action)
+        return torch.stack(feats), torch.stack(taken), torch.stack(ents) if ents else None
 
     def losses(self, wm, start_h, start_z, start_terminal, generator=None, amp=None):
         """Actor and critic losses from one imagined rollout.
