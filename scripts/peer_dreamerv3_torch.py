@@ -51,9 +51,15 @@ How the peer counts (file:line at commit 6ef8646):
   `returns` is [return_mean].
 - Resume: latest.pt in the logdir is loaded (dreamer.py:295-299), the step is recounted
   from the saved train episodes (dreamer.py:222), and it evaluates again at that step.
-  latest.pt is written only after each eval_every block, so a resumed agent may be up to
-  eval_every frames behind its replay; a run stopped before its first save is refused
-  (check_resumable). On a machine whose jobs die, keep eval_every small.
+  latest.pt is written only after each eval_every block, so the episodes saved after it
+  would count as steps done and sit in replay while the reloaded agent never trained on
+  them: up to eval_every frames of updates lost per stop (its update schedule restarts at
+  the recounted step, dreamer.py:34-35). Before a resume this script moves them aside to
+  <logdir>/train_eps_after_ckpt/ (`set_aside_unsaved_episodes`), so the peer resumes at its
+  checkpoint: the recount then misses only the episode in progress at the save (its frames
+  are collected again; at most one episode's updates are made twice), and the re-evaluation
+  at the recounted step replaces the evaluation rows from that step on (`convert`). A run
+  stopped before its first save is refused (check_resumable).
 - Env: its own DMC wrapper (envs/dmc.py; clean DMC, no video backgrounds, camera 0 except
   quadruped), seeded seed+0 for both the train and the eval env (dreamer.py:152, 238-239);
   its replay sampler uses a fixed seed 0 (tools.py:323-324).
@@ -560,6 +566,28 @@ def check_resumable(logdir: Path) -> None:
                          f"a fresh agent on old replay: delete {logdir.parent} to start again")
 
 
+def set_aside_unsaved_episodes(logdir: Path) -> list[Path]:
+    """Move the train episodes saved after latest.pt (the agent it holds never trained on
+    them) to train_eps_after_ckpt/<k>/ (k = 1, 2, ... per resume; kept, not deleted), so the
+    peer's step recount (dreamer.py:222) and replay match its checkpoint. -> the moved files."""
+    ckpt, eps = logdir / "latest.pt", logdir / "train_eps"
+    if not ckpt.is_file() or not eps.is_dir():
+        return []
+    saved_at = ckpt.stat().st_mtime_ns
+    later = sorted(f for f in eps.glob("*.npz") if f.stat().st_mtime_ns > saved_at)
+    if not later:
+        return []
+    aside = logdir / "train_eps_after_ckpt"
+    k = 1 + sum(1 for d in aside.iterdir() if d.is_dir()) if aside.is_dir() else 1
+    dest = aside / str(k)
+    dest.mkdir(parents=True)
+    moved = []
+    for f in later:
+        f.rename(dest / f.name)
+        moved.append(dest / f.name)
+    return moved
+
+
 def run(args) -> int:
     import yaml
     from sd.atomic import atomic_write_json, atomic_write_text
@@ -602,8 +630,10 @@ def run(args) -> int:
     old_prov = out / "provenance.json"
     if (logdir / "latest.pt").is_file() and old_prov.is_file():
         first = json.loads(old_prov.read_text())
-        prov = {**first, "resumes": first.get("resumes", []) + [prov]}
-        print(f"resuming from {logdir / 'latest.pt'}")
+        moved = set_aside_unsaved_episodes(logdir)
+        prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "episodes_set_aside": len(moved)}]}
+        print(f"resuming from {logdir / 'latest.pt'}" + (
+            f"; {len(moved)} train episodes saved after it set aside in {moved[0].parent}" if moved else ""))
     atomic_write_json(old_prov, prov)
     atomic_write_json(out / CHILD_CONFIG, {"repo": str(repo.resolve()), "config": config,
                                            "threads": args.threads})

@@ -187,3 +187,23 @@ def test_rerun_without_a_saved_agent_is_refused(tmp_path):
         peer.check_resumable(logdir)
     (logdir / "latest.pt").write_bytes(b"")
     peer.check_resumable(logdir)                       # a saved agent: the peer resumes it
+
+
+def test_episodes_saved_after_the_checkpoint_are_set_aside(tmp_path):
+    logdir = tmp_path / "peer_logdir"
+    eps = logdir / "train_eps"
+    eps.mkdir(parents=True)
+    assert peer.set_aside_unsaved_episodes(logdir) == []        # no checkpoint: nothing to match
+    names = [f"20261216T0{k}0000-u{k}-501.npz" for k in range(4)]
+    for k, name in enumerate(names):                             # saved at t = 100, 200, 300, 400
+        (eps / name).write_bytes(b"")
+        os.utime(eps / name, ns=(k * 100 + 100, (k * 100 + 100) * 10**9))
+    (logdir / "latest.pt").write_bytes(b"")
+    os.utime(logdir / "latest.pt", ns=(250 * 10**9, 250 * 10**9))   # between the 2nd and 3rd
+    moved = peer.set_aside_unsaved_episodes(logdir)
+    assert [f.name for f in moved] == names[2:]
+    assert sorted(f.name for f in eps.glob("*.npz")) == names[:2]  # what the agent trained on
+    assert all(f.parent == logdir / "train_eps_after_ckpt" / "1" and f.is_file() for f in moved)
+    assert peer.set_aside_unsaved_episodes(logdir) == []         # nothing newer now
+    (eps / "20261216T090000-u9-501.npz").write_bytes(b"")          # a later stop: a second folder
+    assert [f.parent.name for f in peer.set_aside_unsaved_episodes(logdir)] == ["2"]
