@@ -588,6 +588,20 @@ def set_aside_unsaved_episodes(logdir: Path) -> list[Path]:
     return moved
 
 
+def cut_half_written_line(path: Path) -> bool:
+    """The peer's logger appends whole lines (tools.py:77-85); a file that does not end in a
+    newline was cut mid-write by a kill, and the resumed peer would append its next row to
+    that fragment, leaving a bad line inside the log. Cut the fragment off -> whether cut."""
+    if not path.is_file() or path.stat().st_size == 0:
+        return False
+    data = path.read_bytes()
+    if data.endswith(b"\n"):
+        return False
+    with path.open("r+b") as f:
+        f.truncate(data.rfind(b"\n") + 1)
+    return True
+
+
 def run(args) -> int:
     import yaml
     from sd.atomic import atomic_write_json, atomic_write_text
@@ -631,6 +645,8 @@ def run(args) -> int:
     if (logdir / "latest.pt").is_file() and old_prov.is_file():
         first = json.loads(old_prov.read_text())
         moved = set_aside_unsaved_episodes(logdir)
+        if cut_half_written_line(logdir / "metrics.jsonl"):
+            print(f"cut a half-written last line off {logdir / 'metrics.jsonl'}")
         prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "episodes_set_aside": len(moved)}]}
         print(f"resuming from {logdir / 'latest.pt'}" + (
             f"; {len(moved)} train episodes saved after it set aside in {moved[0].parent}" if moved else ""))

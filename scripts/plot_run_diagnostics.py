@@ -62,6 +62,19 @@ def _read(path: Path) -> list[dict]:
         raise UserError(str(exc)) from None
 
 
+def resumed_branch(rows: list[dict]) -> list[dict]:
+    """A peer log goes on from its checkpoint's step after a resume (scripts/
+    peer_dreamerv3_torch.py), so a step below the previous row's starts a new branch: the
+    rows from that step on written before it came from an agent that was not kept."""
+    kept: list[dict] = []
+    for row in rows:
+        step = row.get("step")
+        if step is not None and kept and step < kept[-1].get("step", step):
+            kept = [r for r in kept if r.get("step", -1) < step]
+        kept.append(row)
+    return kept
+
+
 def read_metrics(folder: Path) -> list[dict]:
     """metrics.jsonl rows of a run folder (ours, or the peer's under our names); a
     half-written last line is skipped, a folder without the file or without the agent's
@@ -69,7 +82,7 @@ def read_metrics(folder: Path) -> list[dict]:
     path, needed = Path(folder) / "metrics.jsonl", NEEDED
     if not path.is_file() and (Path(folder) / PEER_METRICS).is_file():
         path, needed = Path(folder) / PEER_METRICS, sorted(PEER_KEYS.values())
-        rows = [{PEER_KEYS.get(k, k): v for k, v in row.items()} for row in _read(path)]
+        rows = [{PEER_KEYS.get(k, k): v for k, v in row.items()} for row in resumed_branch(_read(path))]
         for row in rows:                 # its RewardEMA: scale = max(1, EMA_095 - EMA_005)
             if "EMA_095" in row and "EMA_005" in row:
                 row["actor/ret_scale"] = max(1.0, row["EMA_095"] - row["EMA_005"])

@@ -207,3 +207,15 @@ def test_episodes_saved_after_the_checkpoint_are_set_aside(tmp_path):
     assert peer.set_aside_unsaved_episodes(logdir) == []         # nothing newer now
     (eps / "20261216T090000-u9-501.npz").write_bytes(b"")          # a later stop: a second folder
     assert [f.parent.name for f in peer.set_aside_unsaved_episodes(logdir)] == ["2"]
+
+
+def test_a_half_written_last_log_line_is_cut_before_a_resume(tmp_path):
+    log = tmp_path / "metrics.jsonl"
+    assert not peer.cut_half_written_line(log)                 # no log yet
+    log.write_text('{"step": 1}\n{"step": 2}\n')
+    assert not peer.cut_half_written_line(log) and log.read_text().count("\n") == 2
+    log.write_text('{"step": 1}\n{"step": 2, "kl": 0.')        # killed mid-append
+    assert peer.cut_half_written_line(log)
+    assert log.read_text() == '{"step": 1}\n'
+    log.write_text('{"step": 1')                               # the first line, half written
+    assert peer.cut_half_written_line(log) and log.read_text() == ""
