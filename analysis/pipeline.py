@@ -26,8 +26,10 @@ def make_aggregate(records, analysis: dict, out: dict) -> None:
         atomic.atomic_write_csv(out[name], frame)
 
 
-def make_table(params: dict, out: dict) -> tables.Table:
-    """out: md, tex, csv, html -> paths."""
+def make_table(params: dict, out: dict):
+    """out: md, tex, csv, html -> paths. The table's `kind` (default final) picks what."""
+    if params["spec"].get("kind", "final") == "peer-check":
+        return make_peer_check(params, out)
     analysis, spec = params["analysis"], params["spec"]
     pretrained = tuple(params.get("pretrained", ()))
     data = load_runs(params["runs"])
@@ -48,6 +50,26 @@ def make_table(params: dict, out: dict) -> tables.Table:
     atomic.atomic_write_csv(out["csv"], tables.to_frame(table))
     atomic.atomic_write_text(out["html"], tables.to_html(table))
     return table
+
+
+def make_peer_check(params: dict, out: dict):
+    """A `kind: peer-check` table (analysis.peer_check): methods are [ours, peer]."""
+    from analysis import peer_check
+
+    spec = params["spec"]
+    ours, peer = params["methods"]
+    after = spec.get("after", peer_check.DEFAULT_AFTER)
+    rows = peer_check.compare(load_runs(params["runs"]).evals, ours, peer, params["tasks"], after)
+    notes = [peer_check.criterion_note(after), peer_check.policy_note(params["runs"], ours, peer),
+             f"Budget (study profile {params['profile']}): " + "; ".join(params["budget"]) + ".",
+             params["description"]]
+    kw = dict(title=spec["title"], ours=ours, peer=peer, tasks=params["tasks"], notes=notes)
+    atomic.atomic_write_text(out["md"], peer_check.to_markdown(rows, **kw))
+    atomic.atomic_write_text(out["tex"], peer_check.to_latex(rows, **kw))
+    atomic.atomic_write_csv(out["csv"], rows)
+    atomic.atomic_write_text(out["html"], peer_check.to_html(rows, **kw))
+    print(peer_check.summary(rows, params["tasks"]))
+    return rows
 
 
 def make_figure(params: dict, out_stem: str):

@@ -623,6 +623,7 @@ def run(args) -> int:
     from sd.agent.config import to_dict
 
     record = {"peer": PEER, "task": args.task, "seed": args.seed, "threads": args.threads,
+              "eval_policy": "mode",            # its evaluation acts with the actor's mode (dreamer.py:97-99)
               "peer_config": config, "peer_overrides": overrides, "mapping": mapping,
               "notes": notes, "ours": to_dict(cfg), "source": source}
     old = out / "config.yaml"

@@ -6,6 +6,9 @@ picture and the small eval.jsonl copies, never checkpoints or replay.
     python scripts/snapshot_curves.py --runs results/learn-check/runs --task dmc/cheetah-run \\
         --methods dreamer-star,random --reference dreamerv3 \\
         --out docs/results/learn-check/curves-in-progress --copy-evals docs/results/learn-check
+
+With --peer-check OURS,PEER it also writes <out>-peer-check.md, the same-configuration
+check of the pipeline's `kind: peer-check` tables (analysis/peer_check.py), so far.
 """
 from __future__ import annotations
 
@@ -40,8 +43,13 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="output stem (.png and .pdf are written)")
     p.add_argument("--copy-evals", type=Path, default=None,
                    help="also copy each run's eval.jsonl under this folder (same layout)")
+    p.add_argument("--peer-check", default=None, metavar="OURS,PEER",
+                   help="also write <out>-peer-check.md: OURS against PEER's seed range")
     args = p.parse_args(argv)
     methods = args.methods.split(",")
+    pair = args.peer_check.split(",") if args.peer_check else None
+    if pair is not None and (len(pair) != 2 or not set(pair) <= set(methods)):
+        p.error(f"--peer-check {args.peer_check}: two of --methods ({args.methods}), as OURS,PEER")
     records = [r for r in run_records(args.runs) if r["method"] in methods and r["task"] == args.task]
     if not records:
         print(f"no runs of {args.task} / {', '.join(methods)} with an eval.jsonl under {args.runs}",
@@ -52,7 +60,22 @@ def main(argv=None) -> int:
     spec = figures.FigureSpec(kind="curves", title=args.title or f"{args.task} (runs in progress)",
                               methods=methods, tasks=[args.task], reference=args.reference,
                               footnote=f"snapshot of {args.runs}: {state}")
-    for path in figures.render(load_runs(records), spec, args.out):
+    data = load_runs(records)
+    for path in figures.render(data, spec, args.out):
+        print(path)
+    if pair is not None:
+        from analysis import peer_check
+        from sd.atomic import atomic_write_text
+
+        ours, peer = pair
+        rows = peer_check.compare(data.evals, ours, peer, [args.task])
+        text = peer_check.to_markdown(
+            rows, title=f"Peer check, {args.task} (runs in progress)", ours=ours, peer=peer,
+            tasks=[args.task], notes=[peer_check.criterion_note(peer_check.DEFAULT_AFTER),
+                                      peer_check.policy_note(records, ours, peer),
+                                      f"snapshot of {args.runs}: {state}"])
+        path = Path(f"{args.out}-peer-check.md")
+        atomic_write_text(path, text)
         print(path)
     if args.copy_evals:
         for r in records:

@@ -49,6 +49,16 @@ def test_paper_profile_is_the_papers_study():
     assert len(study.runs) == 6 * 13 * 4 + 4 + 12 * 7 * 4 + 2 * 6 * 4
 
 
+def test_every_profile_loads():
+    from analysis.study import profile_names
+
+    for name in profile_names():            # a malformed or invalid profile fails here, named
+        study = load_study({"profile": name})
+        assert study.runs and study.config["results"].startswith("results"), name
+    tdmpc2 = load_study({"profile": "cheetah-sd"}).runs[("dmc/cheetah-run", "tdmpc2", 0)]
+    assert tdmpc2.settings["set"]["keep_checkpoint"] is True and tdmpc2.settings["set"]["baseline.utd"] == 0.125
+
+
 def test_quick_and_smoke_profiles():
     quick = load_study({})                          # no profile named: quick
     assert quick.profile == "quick" and quick.config["seeds"] == [0, 1]

@@ -60,7 +60,7 @@ experiments:
       set:
         agent.batch_length: 32
         ckpt_every: 4000
-    keep_checkpoint: true   # a finished run can be extended to a longer budget (~1 GB per run)
+        keep_checkpoint: true   # (this `set` replaces the top-level one as a whole)
         baseline.utd: 0.125
 tables:
   final:

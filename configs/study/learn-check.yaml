@@ -59,6 +59,11 @@ tables:
   final:
     title: Final test return on clean cheetah-run (learn-check profile)
     experiments: [cheetah]
+  peer-check:
+    kind: peer-check
+    title: Dreamer* against dreamerv3-torch at the same configuration (clean cheetah-run)
+    experiments: [cheetah]
+    methods: [dreamer-star, dreamerv3-torch]     # [ours, peer]
 figures:
   curves:
     kind: curves

@@ -196,13 +196,27 @@ $defs:
     additionalProperties: false
     required: [title, experiments]
     properties:
+      kind:
+        enum: [final, peer-check]
+        default: final
+        description: >
+          final - one row per task, one column per method, final returns (mean +- SEM and
+          IQM); peer-check - a new implementation against a second one at the same
+          configuration (methods [ours, peer]): at each of our evaluations after the
+          first `after` of the budget, our mean against the peer's seed range
+          (analysis/peer_check.py)
+      after:
+        type: number
+        minimum: 0
+        maximum: 1
+        description: peer-check only - the fraction of the budget before which evaluations are not compared (default 1/3)
       title: {type: string}
       experiments:
         $ref: "#/$defs/names"
         description: experiments whose runs the table shows
       methods:
         $ref: "#/$defs/names"
-        description: columns, in order (default - every method of the experiments)
+        description: columns, in order (default - every method of the experiments); peer-check - exactly [ours, peer]
       tasks:
         $ref: "#/$defs/names"
         description: rows, in order (default - every task of the experiments)

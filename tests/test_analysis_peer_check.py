@@ -1,0 +1,98 @@
+"""The peer check (analysis/peer_check.py): our mean test return against a second
+implementation's seed range, on hand-made evaluations whose answer is known."""
+import json
+
+import pandas as pd
+import pytest
+
+from analysis import peer_check, pipeline
+from analysis.study import load_study
+from sd.errors import UserError
+
+TASK = "dmc/cheetah-run"
+
+
+def evals(rows):
+    """rows: (method, seed, step, return) -> the tidy evals frame."""
+    return pd.DataFrame([{"task": TASK, "method": m, "seed": s, "step": t, "return_mean": float(r)}
+                         for m, s, t, r in rows])
+
+
+# ours at 0, 10, 20, 30 (budget 30: 20 and 30 are compared); the peer at 5, 15, 25, 35
+OURS = [("ours", 0, 0, 5), ("ours", 1, 0, 7), ("ours", 0, 10, 9), ("ours", 1, 10, 11),
+        ("ours", 0, 20, 40), ("ours", 1, 20, 60), ("ours", 0, 30, 10), ("ours", 1, 30, 20)]
+PEER = [("peer", 0, 5, 0), ("peer", 0, 15, 40), ("peer", 0, 25, 60), ("peer", 0, 35, 80),
+        ("peer", 1, 5, 0), ("peer", 1, 15, 20), ("peer", 1, 25, 40), ("peer", 1, 35, 100)]
+
+
+def test_statuses_against_the_interpolated_seed_range():
+    rows = peer_check.compare(evals(OURS + PEER), "ours", "peer", [TASK])
+    assert rows.step.tolist() == [20, 30]                       # steps 0 and 10 are in the first third
+    at20, at30 = rows.iloc[0], rows.iloc[1]
+    # at 20 the peer's seeds are halfway between 15 and 25: 50 and 30; ours 50 -> within
+    assert (at20.peer_min, at20.peer_max, at20.ours_mean, at20.status) == (30.0, 50.0, 50.0, "within")
+    # at 30 both seeds are at 70 (halfway from 60 to 80 and from 40 to 100); ours 15 -> below
+    assert (at30.peer_min, at30.peer_max, at30.status) == (70.0, 70.0, "below")
+    assert at30.ours_seeds == 2 and at30.peer_seeds == 2
+    assert peer_check.verdict(rows) == "fail"
+    up = [(m, s, t, r + 100 if t == 30 else r) for m, s, t, r in OURS]
+    rows = peer_check.compare(evals(up + PEER), "ours", "peer", [TASK])
+    assert rows.status.tolist() == ["within", "above"] and peer_check.verdict(rows) == "pass"
+    # compare everything after the start instead of the first third
+    assert peer_check.compare(evals(up + PEER), "ours", "peer", [TASK], after=0.0).step.tolist() == [10, 20, 30]
+
+
+def test_a_peer_that_has_not_evaluated_that_far():
+    short = [r for r in PEER if not (r[1] == 1 and r[2] == 35)]     # seed 1 stops at 25
+    rows = peer_check.compare(evals(OURS + short), "ours", "peer", [TASK])
+    assert rows.peer_seeds.tolist() == [2, 1]                   # only seed 0 brackets step 30
+    up = [(m, s, t, r + 100 if t == 30 else r) for m, s, t, r in OURS]
+    early = [r for r in PEER if r[2] <= 25]                     # neither seed past 25
+    rows = peer_check.compare(evals(up + early), "ours", "peer", [TASK])
+    assert rows.status.tolist() == ["within", "no peer"] and peer_check.verdict(rows) == "incomplete"
+    assert peer_check.verdict(peer_check.compare(evals(up), "ours", "peer", [TASK])) == "incomplete"
+    assert peer_check.compare(evals(PEER), "ours", "peer", [TASK]).empty     # none of ours yet
+
+
+def write_run(root, method, seed, rows, policy):
+    run = root / TASK.replace("/", "-") / method / f"seed{seed}"
+    run.mkdir(parents=True)
+    (run / "eval.jsonl").write_text("".join(json.dumps({"step": t, "return_mean": r, "returns": [r]}) + "\n"
+                                            for _, _, t, r in rows))
+    (run / "config.yaml").write_text(f"eval_policy: {policy}\n")
+    (run / "done").write_text("{}")
+    return {"task": TASK, "method": method, "seed": seed, "dir": str(run)}
+
+
+def test_the_pipeline_table_in_every_format(tmp_path):
+    runs = [write_run(tmp_path, m, s, [r for r in OURS + PEER if r[0] == name and r[1] == s],
+                      "sample" if name == "ours" else "mode")
+            for name, m in (("ours", "dreamer-star"), ("peer", "dreamerv3-torch")) for s in (0, 1)]
+    params = {"runs": runs, "spec": {"title": "Peer", "kind": "peer-check"},
+              "methods": ["dreamer-star", "dreamerv3-torch"], "tasks": [TASK], "profile": "learn-check",
+              "description": "hand-made", "budget": ["30 env steps"], "analysis": {}}
+    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    pipeline.make_table(params, out)
+    md = out["md"].read_text()
+    assert md.startswith("# Peer") and "## Cheetah Run: fail" in md
+    assert "| 20 | 50.0 (2) | 30.0–50.0 (2) | within |" in md and "| 30 | 15.0 (2) | 70.0–70.0 (2) | below |" in md
+    assert "Evaluation policy: Dreamer* sample, " in md and " mode (a sampled policy" in md
+    assert "first 33% of the budget" in md and "30 env steps" in md
+    assert pd.read_csv(out["csv"]).status.tolist() == ["within", "below"]
+    assert "<td>below</td>" in out["html"].read_text()
+    tex = out["tex"].read_text()
+    assert tex.count(r"\begin{tabular}") == 1 and "Cheetah Run: fail" in tex and "30.0--50.0" in tex
+
+
+def test_config_errors_are_one_line():
+    def study(**table):
+        return {"profile": "learn-check", "tables": {"p": {"title": "p", "experiments": ["cheetah"], **table}}}
+    with pytest.raises(UserError, match=r"a peer-check table compares two methods, \[ours, peer\]") as info:
+        load_study(study(kind="peer-check", methods=["dreamer-star", "dreamerv3-torch", "random"]))
+    assert "\n" not in str(info.value)
+    with pytest.raises(UserError, match="only a peer-check table has it"):
+        load_study(study(after=0.5))
+    with pytest.raises(UserError, match="kind"):
+        load_study(study(kind="peer"))
+    table = load_study({"profile": "learn-check"}).tables["peer-check"]
+    assert table["kind"] == "peer-check" and table["methods"] == ["dreamer-star", "dreamerv3-torch"]
