@@ -218,6 +218,9 @@ def _one_line(error) -> str:
         options = [repr(o["const"]) if "const" in o else f"{o.get('type', 'a value')}"
                    + (f" >= {o['minimum']}" if "minimum" in o else "") for o in error.validator_value]
         return f"at {at}: bad value {value!r}; valid: {' or '.join(options)}"
+    if error.validator == "pattern" and at == "results":
+        return (f"at {at}: bad folder {value!r}: use letters, digits, '_', '.' and '-' in names "
+                f"separated by '/' (relative to the repository, or absolute)")
     if error.validator == "pattern":
         return f"at {at}: bad name {value!r}: use lower-case letters, digits and '-'"
     return f"at {at}: {error.message.splitlines()[0]}"

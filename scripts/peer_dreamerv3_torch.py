@@ -608,7 +608,9 @@ def run(args) -> int:
 
     repo, out = args.repo, args.out
     if repo is None or not (repo / "dreamer.py").is_file() or not (repo / "configs.yaml").is_file():
-        raise UsageError(f"--repo {repo}: not a dreamerv3-torch checkout (needs dreamer.py and configs.yaml)")
+        raise UsageError(f"--repo {repo or '(none given)'}: not a dreamerv3-torch checkout (needs dreamer.py and configs.yaml; "
+                         f"git clone https://github.com/NM512/dreamerv3-torch DIR; in a study, "
+                         f"export SD_PEER_DREAMERV3_TORCH=DIR)")
     if (out / "done").is_file():
         print(f"{out}: already done ({out / 'done'}); delete it to train again")
         return 0
@@ -679,7 +681,7 @@ def run(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--repo", type=Path, help="checkout of NM512/dreamerv3-torch")
+    p.add_argument("--repo", type=lambda v: Path(v) if v else None, help="checkout of NM512/dreamerv3-torch")
     p.add_argument("--out", type=Path, help="run folder to write")
     p.add_argument("--task", default="dmc/cheetah-run")
     p.add_argument("--seed", type=int, default=0)

@@ -111,15 +111,21 @@ def _dry_run(args, env):
 def test_learn_check_schedules_the_peer_and_names_its_missing_checkout(tmp_path):
     """The learn-check profile runs dreamerv3-torch as a baseline: with
     $SD_PEER_DREAMERV3_TORCH pointing at a checkout its runs are in the DAG with the study's
-    budget; without one the pipeline stops with one line saying what to set."""
+    budget; without one the study warns up front and only those jobs fail, with one line
+    saying what to set (the other runs can go on)."""
     import os
 
     env = {**os.environ, "MUJOCO_GL": "egl"}
     env.pop("SD_PEER_DREAMERV3_TORCH", None)
     args = ["tables", "--config", "profile=learn-check", "-p"]
     missing = _dry_run(args, env)
-    assert missing.returncode != 0
-    assert "SD_PEER_DREAMERV3_TORCH" in missing.stdout + missing.stderr
+    assert missing.returncode == 0, missing.stderr[-2000:]
+    assert "warning: dreamerv3-torch runs need a checkout" in missing.stderr
+    assert "SD_PEER_DREAMERV3_TORCH" in missing.stderr and "rule train:" in missing.stdout
+    job = subprocess.run([sys.executable, str(REPO / "scripts" / "peer_dreamerv3_torch.py"), "--repo", "",
+                          "--out", str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
+    assert job.returncode == 2 and len(job.stderr.strip().splitlines()) == 1, job.stderr
+    assert "--repo (none given): not a dreamerv3-torch checkout" in job.stderr and "SD_PEER_DREAMERV3_TORCH" in job.stderr
     checkout = tmp_path / "dreamerv3-torch"
     checkout.mkdir()
     (checkout / "dreamer.py").write_text("# stand-in\n")

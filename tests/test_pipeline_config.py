@@ -55,6 +55,8 @@ def test_every_profile_loads():
     for name in profile_names():            # a malformed or invalid profile fails here, named
         study = load_study({"profile": name})
         assert study.runs and study.config["results"].startswith("results"), name
+    outside = load_study({"profile": "learn-check", "results": "/work/studies/learn-check"})  # absolute
+    assert outside.runs[("dmc/cheetah-run", "random", 0)].done.startswith("/work/studies/learn-check/runs/")
     tdmpc2 = load_study({"profile": "cheetah-sd"}).runs[("dmc/cheetah-run", "tdmpc2", 0)]
     assert tdmpc2.settings["set"]["keep_checkpoint"] is True and tdmpc2.settings["set"]["baseline.utd"] == 0.125
 
@@ -102,6 +104,7 @@ def exp(**experiment):
     ({"profile": "quick", "seedz": [0]}, "at top level: unknown key 'seedz'; valid: analysis, baselines,"),
     ({"profile": "quick", "seeds": [0, "one"]}, "at seeds.1: 'one' is not of type 'integer'"),
     ({"profile": "quick", "masks": {"seed": "runs"}}, "at masks.seed: bad value 'runs'; valid: integer >= 0 or 'run'"),
+    ({"profile": "quick", "results": "/tmp/my study"}, "at results: bad folder '/tmp/my study': use letters, digits,"),
     ({"profile": "quick", "baselines": ["tim"]}, "unknown baseline 'tim'; valid (folders under baselines/ with a rules.smk): dreamerpro, dreamerv3-torch, random, repo, "),
     ({"profile": "quick", "figures": {"x": {"kind": "curve", "experiments": ["dmc"]}}},
      "at figures.x.kind: bad value 'curve'; valid: curves, iou-vs-return,"),

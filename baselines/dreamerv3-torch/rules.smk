@@ -13,13 +13,19 @@
 PEER_DREAMERV3_TORCH = os.path.join(workflow.basedir, "scripts", "peer_dreamerv3_torch.py")
 
 
-def peer_dreamerv3_torch_repo(wildcards):
-    repo = os.environ.get("SD_PEER_DREAMERV3_TORCH", "")
-    if not repo or not os.path.isfile(os.path.join(repo, "dreamer.py")):
-        raise UserError(
-            f"baseline dreamerv3-torch needs a checkout of NM512/dreamerv3-torch: set "
-            f"SD_PEER_DREAMERV3_TORCH to its folder (got {repo!r}, which has no dreamer.py)")
-    return repo
+PEER_DREAMERV3_TORCH_REPO = os.environ.get("SD_PEER_DREAMERV3_TORCH", "")
+
+# Without a checkout only this baseline's jobs fail (the script names the variable), so
+# the study's other runs can go on (-k); say so before hours of them run.
+if not os.path.isfile(os.path.join(PEER_DREAMERV3_TORCH_REPO, "dreamer.py")) and any(
+    r.method == "dreamerv3-torch" and not os.path.exists(r.done) for r in study.runs.values()
+):
+    print(
+        "warning: dreamerv3-torch runs need a checkout of NM512/dreamerv3-torch in "
+        f"$SD_PEER_DREAMERV3_TORCH (got {PEER_DREAMERV3_TORCH_REPO!r}); without it their jobs "
+        "fail (add -k to train the study's other runs meanwhile)",
+        file=sys.stderr,
+    )
 
 
 def peer_dreamerv3_torch_args(wildcards):
@@ -41,7 +47,7 @@ rule baseline_dreamerv3_torch:
     log:
         RESULTS + "/logs/train/{task}/dreamerv3-torch/seed{seed}.log",
     params:
-        repo=peer_dreamerv3_torch_repo,
+        repo=PEER_DREAMERV3_TORCH_REPO or "''",
         task=lambda wc: paths.task_from_slug(wc.task),
         args=peer_dreamerv3_torch_args,
         out=lambda wc, output: os.path.dirname(output.done),

@@ -18,9 +18,10 @@ properties:
   results:
     type: string
     default: results
-    pattern: "^[A-Za-z0-9_.\\-]+(/[A-Za-z0-9_.\\-]+)*$"
+    pattern: "^/?[A-Za-z0-9_.\\-]+(/[A-Za-z0-9_.\\-]+)*$"
     description: >
-      root folder (relative to the repository) of everything the study writes: runs/,
+      root folder (relative to the repository, or absolute: a long study kept outside the
+      work tree) of everything the study writes: runs/,
       masks/, aggregate/, tables/, figures/, logs/. Profiles other than the default keep
       their own (results/smoke, results/paper) so one profile's finished runs are never
       taken for another's.
