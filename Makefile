@@ -10,7 +10,7 @@ JOBS ?= 2
 TEST_WORKERS ?= 2
 SNAKEMAKE = $(VENV)/bin/snakemake
 
-.PHONY: setup tables figures report test smoke bench clean-results
+.PHONY: setup tables figures report test bench
 
 setup:
 	@bash scripts/setup.sh

@@ -1,5 +1,5 @@
 """Seconds per update of our DreamerV3 next to NM512/dreamerv3-torch, the fastest public
-PyTorch port measured on this kind of machine (../shared/ANCHORS.md), in one process.
+PyTorch port measured on this kind of machine (docs/anchors.md), in one process.
 
 Both agents are DreamerV3 size S (deter 512, 32x32 latents, CNN depth 32, kernel 4, units
 512), batch 16 x 64, 64x64 images, 6 continuous actions, fp32, eager, on one fixed random

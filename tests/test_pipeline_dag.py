@@ -74,6 +74,9 @@ def test_slurm_profile_plans_the_paper_study(tmp_path):
     assert len(jobs["train"]) == 460
     train_resources = re.findall(r"^rule train:\n(?:    .*\n)*?    resources: (.*)$", text, re.M)
     assert train_resources and all("gpu=1" in r and "slurm_partition=gpu" in r for r in train_resources)
+    for rule in ("baseline_dreamerpro", "baseline_repo", "baseline_tia", "baseline_tdmpc2"):
+        found = re.findall(rf"^rule {rule}:\n(?:    .*\n)*?    resources: (.*)$", text, re.M)
+        assert found and all("gpu=1" in r and "runtime=4320" in r for r in found), rule
     table_resources = re.findall(r"^rule table_ablation:\n(?:    .*\n)*?    resources: (.*)$", text, re.M)
     assert table_resources and "slurm_partition=cpu" in table_resources[0] and "gpu" not in table_resources[0]
     assert "figure_selective_vs_naive" in jobs and "figure_metaworld_sparse" in jobs

@@ -1,6 +1,6 @@
 # The positive control (issue 11): does the suite's DreamerV3 learn a visual control task
 # on the 2-core development machine? Dreamer* (clean env, no video backgrounds) on
-# cheetah-run -- the earliest clean learner of the paper's six DMC tasks (ANCHORS.md: the
+# cheetah-run -- the earliest clean learner of the paper's six DMC tasks (docs/anchors.md: the
 # official DreamerV3 leaves the random level by 60k env steps in every seed) -- beside the
 # uniform random policy.
 #

@@ -22,12 +22,24 @@ set-resources:
   # One training run: a GPU, a few CPU threads for the environment and replay.
   # DreamerV3 size S at train ratio 512 runs at ~10-35 env steps/s on one GPU, so a
   # 1M-step DMC run takes 8-28 h; 72 h leaves headroom (retries resume from ckpt/).
-  train:
+  train: &training_run
     slurm_partition: "gpu"
     gpu: 1
     cpus_per_task: 4
     mem_mb: 32000
     runtime: 4320
+  # The baselines' training runs (baselines/<name>/rules.smk; a `-` in a folder name is `_`
+  # in its rule's) need the same; `random` and the dreamerv3-torch reference as well, so
+  # that a profile listing them never falls back to the 30-minute CPU default.
+  baseline_dreamerpro: *training_run
+  baseline_repo: *training_run
+  baseline_tia: *training_run
+  baseline_tdmpc2: *training_run
+  baseline_dreamerv3_torch: *training_run
+  baseline_random:
+    cpus_per_task: 1
+    mem_mb: 4000
+    runtime: 240
   # Fitting SegFormer on N examples / PerSAM's one-shot adaptation: a GPU for minutes.
   fit_mask_model:
     slurm_partition: "gpu"
@@ -50,3 +62,7 @@ set-resources:
 # Training jobs use the CPU threads they are given (threads: of the rule = cpus_per_task).
 set-threads:
   train: 4
+  baseline_dreamerpro: 4
+  baseline_repo: 4
+  baseline_tia: 4
+  baseline_tdmpc2: 4
