@@ -16,7 +16,7 @@
 # Per run (one core): (80,000 - 1,250) agent steps x 64 / (16 x 32) = ~9,800 updates at
 # ~1.8 s (size cpu, batch 16 x 32, one thread) = ~4.9 h, plus ~20 min of collection and
 # ~15 min of evaluation (21 x 10 episodes, 5 envs in lockstep). 80k env steps (the first
-# budget, RESULTS.md) left the random level (16x) but did not reach 150; `steps` is a
+# budget, RESULTS.md) left the random level (14x) but did not reach 150; `steps` is a
 # resumable change, so a run stopped before it finished continues to the longer budget.
 # Two runs at a time on the two cores: Dreamer* x 2 seeds, then dreamerv3-torch x 2 seeds
 # (NM512/dreamerv3-torch at the same sizes, batch, train ratio, prefill and env steps; its

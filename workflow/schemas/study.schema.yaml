@@ -3,7 +3,7 @@ title: Segmentation Dreamer study
 description: >
   A study: which runs (task x method x seed) the pipeline trains, with which budget, and
   which tables and figures it makes of them. One file per profile under configs/study/
-  (smoke, quick, paper). Task and method names are checked against sd.envs.TASKS and
+  (`sd list profiles`). Task and method names are checked against sd.envs.TASKS and
   configs/methods.yaml (plus enabled baselines) by analysis/study.py after this schema.
 type: object
 additionalProperties: false
