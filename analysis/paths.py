@@ -49,10 +49,15 @@ def mask_model_dir(task: str, model: str, n: int, seed: int, results: str = RESU
     return f"{results}/masks/{task_slug(task)}/{model}-{n}/seed{seed}"
 
 
+def is_run_dir_name(name: str) -> bool:
+    """seed<k>: the last part of a run folder (a `seed0-old` copy beside it is not one)."""
+    return name.startswith("seed") and name[4:].isdigit()
+
+
 def parse_run_dir(path) -> tuple[str, str, int]:
     """`.../runs/<slug>/<method>/seed<k>` -> (task, method, seed)."""
     path = Path(path)
     seed = path.name
-    if not seed.startswith("seed") or not seed[4:].isdigit():
+    if not is_run_dir_name(seed):
         raise ValueError(f"not a run directory (no seed<k> at the end): {path}")
     return task_from_slug(path.parent.parent.name), path.parent.name, int(seed[4:])

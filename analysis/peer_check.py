@@ -7,7 +7,8 @@ test return within the peer's seed range, above it, or below it?
                  linearly interpolated between its own evaluations (the two codes evaluate
                  at different steps); a seed that has not evaluated on both sides of s
                  does not count at s
-    compared     our steps s > after x budget (budget: our last evaluation step)
+    compared     our steps after x budget < s <= budget (budget: the study's steps; by
+                 default our last evaluation step, which it is for finished runs)
     status(s)    above (ours > max) | within (min <= ours <= max) | below (ours < min)
                  | no peer (no peer seed covers s)
     verdict      fail if any compared step is below; else pass if every compared step has
@@ -32,18 +33,19 @@ DEFAULT_AFTER = 1 / 3        # the issue's "every evaluation after the first thi
 COLUMNS = ["task", "step", "ours_mean", "ours_seeds", "peer_min", "peer_max", "peer_seeds", "status"]
 
 
-def compare(evals: pd.DataFrame, ours: str, peer: str, tasks, after: float = DEFAULT_AFTER) -> pd.DataFrame:
+def compare(evals: pd.DataFrame, ours: str, peer: str, tasks, after: float = DEFAULT_AFTER,
+            budget: int | None = None) -> pd.DataFrame:
     """evals (tidy: task, method, seed, step, return_mean) -> one row per compared step."""
     rows = []
     for task in tasks:
         mine = evals[(evals.task == task) & (evals.method == ours)]
         if mine.empty:
             continue
-        budget = int(mine.step.max())
+        last = int(mine.step.max()) if budget is None else budget
         theirs = [(g.step.to_numpy(float), g.return_mean.to_numpy(float))
                   for _, g in evals[(evals.task == task) & (evals.method == peer)].sort_values("step").groupby("seed")]
         for step, at in mine.groupby("step"):
-            if step <= after * budget:
+            if step <= after * last or step > last:
                 continue
             values = [float(np.interp(step, s, r)) for s, r in theirs if s[0] <= step <= s[-1]]
             mean = float(at.return_mean.mean())

@@ -27,6 +27,8 @@ def run_records(root: Path) -> list[dict]:
     """Every run folder under root (<task>/<method>/seed<k>/) with an eval.jsonl."""
     records = []
     for ev in sorted(Path(root).glob("*/*/seed*/eval.jsonl")):
+        if not paths.is_run_dir_name(ev.parent.name):
+            continue                                 # e.g. a copy kept as seed0-to-72k
         task, method, seed = paths.parse_run_dir(ev.parent)
         records.append({"task": task, "method": method, "seed": seed, "dir": str(ev.parent),
                         "done": (ev.parent / paths.DONE).exists()})
@@ -45,6 +47,8 @@ def main(argv=None) -> int:
                    help="also copy each run's eval.jsonl under this folder (same layout)")
     p.add_argument("--peer-check", default=None, metavar="OURS,PEER",
                    help="also write <out>-peer-check.md: OURS against PEER's seed range")
+    p.add_argument("--budget", type=int, default=None,
+                   help="the peer check's budget in env steps (default: our last evaluation)")
     args = p.parse_args(argv)
     methods = args.methods.split(",")
     pair = args.peer_check.split(",") if args.peer_check else None
@@ -68,7 +72,7 @@ def main(argv=None) -> int:
         from sd.atomic import atomic_write_text
 
         ours, peer = pair
-        rows = peer_check.compare(data.evals, ours, peer, [args.task])
+        rows = peer_check.compare(data.evals, ours, peer, [args.task], budget=args.budget)
         text = peer_check.to_markdown(
             rows, title=f"Peer check, {args.task} (runs in progress)", ours=ours, peer=peer,
             tasks=[args.task], notes=[peer_check.criterion_note(peer_check.DEFAULT_AFTER),

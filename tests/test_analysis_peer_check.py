@@ -38,6 +38,8 @@ def test_statuses_against_the_interpolated_seed_range():
     up = [(m, s, t, r + 100 if t == 30 else r) for m, s, t, r in OURS]
     rows = peer_check.compare(evals(up + PEER), "ours", "peer", [TASK])
     assert rows.status.tolist() == ["within", "above"] and peer_check.verdict(rows) == "pass"
+    # a budget below our last evaluation (a longer run cut at the study's steps)
+    assert peer_check.compare(evals(up + PEER), "ours", "peer", [TASK], budget=20).step.tolist() == [10, 20]
     # compare everything after the start instead of the first third
     assert peer_check.compare(evals(up + PEER), "ours", "peer", [TASK], after=0.0).step.tolist() == [10, 20, 30]
 

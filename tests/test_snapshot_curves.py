@@ -15,6 +15,8 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     runs = tmp_path / "runs"
     shutil.copytree(DATA_RUNS, runs)
     (runs / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "done").unlink()   # still running
+    shutil.copytree(runs / "dmc-cartpole-swingup" / "dreamer" / "seed1",       # a kept copy: not a run
+                    runs / "dmc-cartpole-swingup" / "dreamer" / "seed1-to-72k")
     out = tmp_path / "fig" / "curves"
     proc = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
                            "--methods", "dreamer,sd-gt", "--reference", "dreamerv3", "--out", str(out),
@@ -23,6 +25,7 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG" and out.with_suffix(".pdf").exists()
     copied = sorted(p.relative_to(tmp_path / "copies").as_posix() for p in (tmp_path / "copies").rglob("eval.jsonl"))
     assert "dmc-cartpole-swingup/dreamer/seed0/eval.jsonl" in copied        # the unfinished run too
+    assert not any("seed1-to-72k" in p for p in copied)
     assert all(p.startswith("dmc-cartpole-swingup/") and ("/dreamer/" in p or "/sd-gt/" in p) for p in copied)
     rows = [json.loads(line) for line in (tmp_path / "copies" / copied[0]).read_text().splitlines()]
     assert rows and "return_mean" in rows[0]
