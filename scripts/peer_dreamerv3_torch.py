@@ -18,7 +18,8 @@ noted). `--peer-set key=value` sets a peer key directly (e.g. `--peer-set pretra
 
 Run folder (<out>): config.yaml, provenance.json (peer commit), peer_logdir/ (the peer's
 own logdir: metrics.jsonl, train_eps/, eval_eps/, latest.pt, tensorboard events),
-peer.log (its stdout/stderr), eval.jsonl (rewritten atomically as evaluations appear), and
+peer.log (its stdout/stderr), eval.jsonl and metrics.jsonl (its evaluations and training
+metrics under our names, analysis/peer_logs.py; rewritten atomically as they appear), and
 `done` last (JSON summary), only once the final evaluation (step >= --steps) is logged.
 Rerunning the same command resumes: the peer reloads <logdir>/latest.pt itself.
 
@@ -46,7 +47,7 @@ How the peer counts (file:line at commit 6ef8646):
   evaluation row holds eval_return (mean over the episodes), eval_length (policy steps, as
   our length_mean), eval_episodes (tools.py:226-243). Per-episode returns are not logged,
   but every eval episode is saved as eval_eps/<YYYYmmddTHHMMSS>-<uuid>-<len>.npz
-  (tools.py:205, 295-306; wrappers.py:108-117); `convert` recovers the per-episode list
+  (tools.py:205, 295-306; wrappers.py:108-117); `eval_rows` (analysis/peer_logs.py) recovers the per-episode list
   from them when the window of eval_episodes files matches the logged mean, else
   `returns` is [return_mean].
 - Resume: latest.pt in the logdir is loaded (dreamer.py:295-299), the step is recounted
@@ -58,7 +59,7 @@ How the peer counts (file:line at commit 6ef8646):
   <logdir>/train_eps_after_ckpt/ (`set_aside_unsaved_episodes`), so the peer resumes at its
   checkpoint: the recount then misses only the episode in progress at the save (its frames
   are collected again; at most one episode's updates are made twice), and the re-evaluation
-  at the recounted step replaces the evaluation rows from that step on (`convert`). A run
+  at the recounted step replaces the evaluation rows from that step on (`eval_rows`). A run
   stopped before its first save is refused (check_resumable).
 - Env: its own DMC wrapper (envs/dmc.py; clean DMC, no video backgrounds, camera 0 except
   quadruped), seeded seed+0 for both the train and the eval env (dreamer.py:152, 238-239);
@@ -92,7 +93,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from sd.agent.runlog import read_live_jsonl  # noqa: E402  (light: no torch)
+from analysis.peer_logs import eval_rows as convert, metrics_rows  # noqa: E402,F401  (light: no torch)
+from sd.agent.runlog import read_live_jsonl  # noqa: E402
 
 PEER = "NM512/dreamerv3-torch"
 PEER_BASE = ("defaults", "dmc_vision")     # configs.yaml sections the peer's DMC runs use
@@ -342,63 +344,14 @@ def parse_peer_sets(items) -> dict:
 
 # ---------------------------------------------------------------------------- converter
 
-def _episode_returns(eval_dir: Path) -> list[float]:
-    """Returns of the saved eval episodes in the order they were played (file name starts
-    with the reset time to the second; ties by modification time)."""
-    import numpy as np
+def write_jsonl(path: Path, rows: list[dict]) -> None:
+    from sd.atomic import atomic_write_text
 
-    files = []
-    for f in eval_dir.glob("*.npz"):
-        try:
-            files.append(((f.name.split("-")[0], f.stat().st_mtime_ns, f.name), f))
-        except OSError:
-            continue
-    returns = []
-    for _, f in sorted(files):
-        try:
-            with np.load(f) as episode:
-                returns.append(float(np.asarray(episode["reward"], np.float32).sum()))
-        except Exception:                          # half-written or unreadable: skip
-            continue
-    return returns
-
-
-def convert(peer_metrics_path, eval_dir=None) -> list[dict]:
-    """The peer's metrics.jsonl -> our eval.jsonl rows, one per evaluation:
-    {"step" (frames), "return_mean", "returns", "length_mean", "iou_mean": None, "ious": None}.
-    A row at a step <= an earlier row's (a resumed run re-evaluating) replaces the rows
-    from that step on, as our own resumed runs do. With `eval_dir` (the peer's eval_eps/),
-    `returns` lists each episode's return when eval_episodes consecutive saved episodes
-    average to the logged eval_return; otherwise it is [return_mean]."""
-    rows: list[dict] = []
-    for row in read_live_jsonl(Path(peer_metrics_path)):
-        if "eval_return" not in row or "step" not in row:
-            continue
-        step = int(row["step"])
-        while rows and rows[-1]["step"] >= step:
-            rows.pop()
-        mean = float(row["eval_return"])
-        length = row.get("eval_length")
-        rows.append({"step": step, "return_mean": mean, "returns": [mean],
-                     "length_mean": None if length is None else float(length),
-                     "iou_mean": None, "ious": None,
-                     "_n": int(row.get("eval_episodes") or 1)})
-    episodes = _episode_returns(Path(eval_dir)) if eval_dir and Path(eval_dir).is_dir() else []
-    cursor = 0
-    for row in rows:
-        n = row.pop("_n")
-        for start in range(cursor, len(episodes) - n + 1):
-            window = episodes[start:start + n]
-            if abs(sum(window) / n - row["return_mean"]) <= 1e-5 * max(1.0, abs(row["return_mean"])):
-                row["returns"], cursor = window, start + n
-                break
-    return rows
+    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
 
 
 def write_eval(out: Path, rows: list[dict]) -> None:
-    from sd.atomic import atomic_write_text
-
-    atomic_write_text(out / "eval.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+    write_jsonl(out / "eval.jsonl", rows)
 
 
 # -------------------------------------------------------------------------------- child
@@ -496,6 +449,7 @@ def _refresh(out: Path, logdir: Path) -> list[dict]:
         return []
     rows = convert(metrics, logdir / "eval_eps")
     write_eval(out, rows)
+    write_jsonl(out / "metrics.jsonl", metrics_rows(metrics))   # its training metrics, our names
     return rows
 
 
@@ -699,7 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--peer-set", action="append", metavar="KEY=VALUE", help="a peer config key, e.g. pretrain=0")
     p.add_argument("--threads", type=int, default=1, help="torch/OpenMP threads of the peer")
     p.add_argument("--quiet", action="store_true", help="peer output to <out>/peer.log only")
-    p.add_argument("--convert-only", action="store_true", help="only rewrite <out>/eval.jsonl from peer_logdir")
+    p.add_argument("--convert-only", action="store_true", help="only rewrite <out>/eval.jsonl and metrics.jsonl from peer_logdir")
     p.add_argument("--child", type=Path, help=argparse.SUPPRESS)
     return p
 

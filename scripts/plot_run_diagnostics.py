@@ -13,7 +13,7 @@ Panels, per run (one line each), over env steps:
   4. the KL (wm/kl) and the actor's entropy (actor/entropy).
 
 A dreamerv3-torch run written by scripts/peer_dreamerv3_torch.py (its FOLDER/peer_logdir/
-metrics.jsonl) is read with the peer's names mapped onto ours (PEER_KEYS), so both
+metrics.jsonl) is read with the peer's names mapped onto ours (analysis/peer_logs.py), so both
 implementations can be compared in one figure. The peer logs no largest replay reward;
 its value and lambda return are means over its imagined rollouts, as ours are; its
 imagined reward mean also counts the rollout's start state (1 of its 15 steps), ours not.
@@ -32,6 +32,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from analysis.peer_logs import PEER_KEYS, metrics_rows  # noqa: E402
 from sd.atomic import atomic_save_figure  # noqa: E402
 from sd.agent.runlog import read_live_jsonl  # noqa: E402
 from sd.errors import UserError  # noqa: E402
@@ -47,11 +48,6 @@ PANELS = [  # (title, [(key, label suffix, line style)])
 ]
 NEEDED = sorted({k for _, lines in PANELS for k, _, _ in lines
                  if k not in ("real_reward", "actor/ret_scale")} | set(REAL))
-# dreamerv3-torch's metric names (models.py: tensorstats(value.mode(), "value"), of the lambda
-# returns "target", of the imagined rewards "imag_reward"; "kl" before free bits) -> ours
-PEER_KEYS = {"train_return": "train/return", "train_length": "train/length",
-             "imag_reward_mean": "actor/imag_reward", "value_mean": "critic/value",
-             "target_mean": "actor/ret", "kl": "wm/kl", "actor_entropy": "actor/entropy"}
 PEER_METRICS = Path("peer_logdir") / "metrics.jsonl"
 
 
@@ -62,30 +58,22 @@ def _read(path: Path) -> list[dict]:
         raise UserError(str(exc)) from None
 
 
-def resumed_branch(rows: list[dict]) -> list[dict]:
-    """A peer log goes on from its checkpoint's step after a resume (scripts/
-    peer_dreamerv3_torch.py), so a step below the previous row's starts a new branch: the
-    rows from that step on written before it came from an agent that was not kept."""
-    kept: list[dict] = []
-    for row in rows:
-        step = row.get("step")
-        if step is not None and kept and step < kept[-1].get("step", step):
-            kept = [r for r in kept if r.get("step", -1) < step]
-        kept.append(row)
-    return kept
-
-
 def read_metrics(folder: Path) -> list[dict]:
-    """metrics.jsonl rows of a run folder (ours, or the peer's under our names); a
-    half-written last line is skipped, a folder without the file or without the agent's
-    metrics is a UserError."""
-    path, needed = Path(folder) / "metrics.jsonl", NEEDED
-    if not path.is_file() and (Path(folder) / PEER_METRICS).is_file():
-        path, needed = Path(folder) / PEER_METRICS, sorted(PEER_KEYS.values())
-        rows = [{PEER_KEYS.get(k, k): v for k, v in row.items()} for row in resumed_branch(_read(path))]
-        for row in rows:                 # its RewardEMA: scale = max(1, EMA_095 - EMA_005)
-            if "EMA_095" in row and "EMA_005" in row:
-                row["actor/ret_scale"] = max(1.0, row["EMA_095"] - row["EMA_005"])
+    """metrics.jsonl rows of a run folder (ours, or the peer's under our names: written by
+    scripts/peer_dreamerv3_torch.py, or converted here from FOLDER/peer_logdir/ for a
+    folder it wrote before it did); a half-written last line is skipped, a folder without
+    the file or without the agent's metrics is a UserError."""
+    folder = Path(folder)
+    path, needed = folder / "metrics.jsonl", NEEDED
+    peer = (folder / PEER_METRICS).is_file()
+    if peer:
+        needed = sorted(PEER_KEYS.values())
+    if peer and not path.is_file():
+        path = folder / PEER_METRICS
+        try:
+            rows = metrics_rows(path)
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
     elif path.is_file():
         rows = _read(path)
     else:

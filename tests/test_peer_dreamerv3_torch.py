@@ -85,13 +85,19 @@ def test_convert_per_episode_returns_from_eval_episodes(tmp_path):
                                            _row(3000, 9.0, [9.0], 1.0)]
 
 
-def test_convert_only_writes_eval_jsonl(tmp_path):
+def test_convert_only_writes_eval_and_metrics_jsonl(tmp_path):
     logdir = tmp_path / "run" / peer.LOGDIR
     logdir.mkdir(parents=True)
     (logdir / "metrics.jsonl").write_bytes((DATA / "metrics.jsonl").read_bytes())
     assert peer.main(["--out", str(tmp_path / "run"), "--convert-only"]) == 0
     rows = [json.loads(line) for line in (tmp_path / "run" / "eval.jsonl").read_text().splitlines()]
     assert [(r["step"], r["return_mean"]) for r in rows] == [(1000, 5.5515472032038815), (2000, 13.75), (3000, 31.0)]
+    # the training rows under our names, of the branch the resume at 2000 kept (its 3000
+    # model row came before the resume and is dropped); no evaluation or bare step rows
+    metrics = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert [(r["step"], r.get("train/return"), r.get("model_loss")) for r in metrics] == \
+        [(0, 7.360527077980805, None), (1000, None, 877.8), (3000, 20.0, None)]
+    assert metrics[0]["train/length"] == 500.0 and "train_return" not in metrics[0]
     assert not (tmp_path / "run" / "done").exists()
 
 

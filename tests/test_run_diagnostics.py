@@ -57,16 +57,16 @@ def test_reads_a_dreamerv3_torch_run_under_our_names(tmp_path):
     (logdir / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in lines) + "\n")
     rows = diag.read_metrics(tmp_path / "peer")
     assert rows[0]["train/return"] == 7.0 and rows[0]["real_reward"] == 7.0 / 500
-    assert rows[2]["wm/kl"] == 3.6 and rows[2]["actor/entropy"] == 8.0
-    assert rows[2]["critic/value"] == 0.1 and rows[2]["actor/ret"] == 0.2
-    assert rows[2]["actor/imag_reward"] == 0.01 and rows[2]["model_loss"] == 956.7
-    assert rows[2]["actor/ret_scale"] == 2.5 and rows[3]["actor/ret_scale"] == 1.0   # clamped at 1
+    assert len(rows) == 3                                       # the evaluation row is not a metric
+    assert rows[1]["wm/kl"] == 3.6 and rows[1]["actor/entropy"] == 8.0
+    assert rows[1]["critic/value"] == 0.1 and rows[1]["actor/ret"] == 0.2
+    assert rows[1]["actor/imag_reward"] == 0.01 and rows[1]["model_loss"] == 956.7
+    assert rows[1]["actor/ret_scale"] == 2.5 and rows[2]["actor/ret_scale"] == 1.0   # clamped at 1
     # resumed from its 2,500 checkpoint after logging up to 3,500: the later branch is kept
     resumed = lines + [{"step": 2500, "eval_return": 14.0}, {"step": 3000, "kl": 3.0, "actor_entropy": 7.0,
                          "value_mean": 0.2, "target_mean": 0.3, "imag_reward_mean": 0.02}]
     (logdir / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in resumed) + "\n")
-    assert [(r["step"], r.get("eval_return"), r.get("wm/kl")) for r in diag.read_metrics(tmp_path / "peer")] == \
-        [(0, None, None), (2500, 14.0, None), (3000, None, 3.0)]
+    assert [(r["step"], r.get("wm/kl")) for r in diag.read_metrics(tmp_path / "peer")] == [(0, None), (3000, 3.0)]
     (logdir / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in lines) + "\n")
     out = tmp_path / "diag"
     proc = run("--run", f"ours={write_run(tmp_path / 'ours')}", "--run", f"peer={tmp_path / 'peer'}",
