@@ -13,6 +13,9 @@ test return within the peer's seed range, above it, or below it?
                  | no peer (no peer seed covers s)
     verdict      fail if any compared step is below; else pass if every compared step has
                  the peer; else incomplete (the peer has not evaluated that far yet)
+    training     the same for the training episodes' return (metrics.jsonl train/return)
+                 over the stretch since our previous evaluation, each seed's mean: both
+                 implementations sample their actions there, whatever their evaluations do
 
 Rendered as a table kind of the study config (`kind: peer-check`, methods [ours, peer])
 in Markdown, LaTeX, CSV and HTML, and by scripts/snapshot_curves.py --peer-check for a
@@ -30,12 +33,37 @@ import yaml
 from analysis import labels
 
 DEFAULT_AFTER = 1 / 3        # the issue's "every evaluation after the first third"
-COLUMNS = ["task", "step", "ours_mean", "ours_seeds", "peer_min", "peer_max", "peer_seeds", "status"]
+TRAIN_KEY = "train/return"   # the training episodes' return in metrics.jsonl (both sides)
+COLUMNS = ["task", "step", "ours_mean", "ours_seeds", "peer_min", "peer_max", "peer_seeds", "status",
+           "train_ours", "train_peer_min", "train_peer_max", "train_status"]
+
+
+def _status(mean: float, values: list[float]) -> tuple[float, float, str]:
+    if not values:
+        return np.nan, np.nan, "no peer"
+    lo, hi = min(values), max(values)
+    return lo, hi, "above" if mean > hi else "below" if mean < lo else "within"
+
+
+def _window_means(metrics: pd.DataFrame, lo: int, hi: int) -> list[float]:
+    """Per seed, the mean training return of the rows logged in (lo, hi]; a seed whose log
+    has not reached hi does not count."""
+    out = []
+    for _, g in metrics.groupby("seed"):
+        if g.step.max() < hi:
+            continue
+        window = g[(g.step > lo) & (g.step <= hi)][TRAIN_KEY].dropna()
+        if len(window):
+            out.append(float(window.mean()))
+    return out
 
 
 def compare(evals: pd.DataFrame, ours: str, peer: str, tasks, after: float = DEFAULT_AFTER,
-            budget: int | None = None) -> pd.DataFrame:
-    """evals (tidy: task, method, seed, step, return_mean) -> one row per compared step."""
+            budget: int | None = None, metrics: pd.DataFrame | None = None) -> pd.DataFrame:
+    """evals (tidy: task, method, seed, step, return_mean) -> one row per compared step.
+    With `metrics` (tidy, with train/return), also the training episodes' return over the
+    stretch since our previous evaluation: ours (mean over seeds) against the peer's seeds
+    (train_*): both sample their actions there, whatever their evaluations do."""
     rows = []
     for task in tasks:
         mine = evals[(evals.task == task) & (evals.method == ours)]
@@ -44,24 +72,36 @@ def compare(evals: pd.DataFrame, ours: str, peer: str, tasks, after: float = DEF
         last = int(mine.step.max()) if budget is None else budget
         theirs = [(g.step.to_numpy(float), g.return_mean.to_numpy(float))
                   for _, g in evals[(evals.task == task) & (evals.method == peer)].sort_values("step").groupby("seed")]
-        for step, at in mine.groupby("step"):
+        train = {}
+        if metrics is not None and TRAIN_KEY in metrics:
+            train = {m: metrics[(metrics.task == task) & (metrics.method == m)] for m in (ours, peer)}
+        steps = sorted(int(s) for s in mine.step.unique())
+        for prev, step in zip([-1] + steps[:-1], steps):
             if step <= after * last or step > last:
                 continue
+            at = mine[mine.step == step]
             values = [float(np.interp(step, s, r)) for s, r in theirs if s[0] <= step <= s[-1]]
             mean = float(at.return_mean.mean())
-            lo, hi = (min(values), max(values)) if values else (np.nan, np.nan)
-            status = ("no peer" if not values else "above" if mean > hi
-                      else "below" if mean < lo else "within")
-            rows.append({"task": task, "step": int(step), "ours_mean": mean, "ours_seeds": len(at),
-                         "peer_min": lo, "peer_max": hi, "peer_seeds": len(values), "status": status})
+            lo, hi, status = _status(mean, values)
+            row = {"task": task, "step": step, "ours_mean": mean, "ours_seeds": len(at),
+                   "peer_min": lo, "peer_max": hi, "peer_seeds": len(values), "status": status,
+                   "train_ours": np.nan, "train_peer_min": np.nan, "train_peer_max": np.nan,
+                   "train_status": "no data"}
+            own = _window_means(train[ours], prev, step) if train else []
+            if own:
+                row["train_ours"] = float(np.mean(own))
+                t_lo, t_hi, t_status = _status(row["train_ours"], _window_means(train[peer], prev, step))
+                row.update(train_peer_min=t_lo, train_peer_max=t_hi, train_status=t_status)
+            rows.append(row)
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
-def verdict(rows: pd.DataFrame) -> str:
-    """pass | fail | incomplete (see the module docstring) for one task's rows."""
-    if (rows.status == "below").any():
+def verdict(rows: pd.DataFrame, column: str = "status") -> str:
+    """pass | fail | incomplete (see the module docstring) for one task's rows; column
+    train_status: the same for the training returns."""
+    if (rows[column] == "below").any():
         return "fail"
-    if rows.empty or (rows.status == "no peer").any():
+    if rows.empty or rows[column].isin(["no peer", "no data"]).any():
         return "incomplete"
     return "pass"
 
@@ -98,11 +138,19 @@ def _num(x: float) -> str:
 
 def _grid(rows: pd.DataFrame, ours: str, peer: str):
     header = ["step", f"{labels.method_label(ours)} (mean, seeds)",
-              f"{labels.method_label(peer)} (range, seeds)", "status"]
+              f"{labels.method_label(peer)} (range, seeds)", "status",
+              "training return since the previous evaluation: ours / peer range", "status"]
     body = [[f"{r.step:,}", f"{r.ours_mean:.1f} ({r.ours_seeds})",
              f"{_num(r.peer_min)}–{_num(r.peer_max)} ({r.peer_seeds})" if r.peer_seeds else "–",
-             r.status] for r in rows.itertuples(index=False)]
+             r.status, f"{_num(r.train_ours)} / " + (f"{_num(r.train_peer_min)}–{_num(r.train_peer_max)}"
+                                                     if np.isfinite(r.train_peer_min) else "–"),
+             r.train_status] for r in rows.itertuples(index=False)]
     return header, body
+
+
+def _headline(task: str, part: pd.DataFrame) -> str:
+    return (f"{labels.task_label(task)}: {verdict(part)} (training returns: "
+            f"{verdict(part, 'train_status')})")
 
 
 def to_markdown(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, notes=()) -> str:
@@ -110,7 +158,7 @@ def to_markdown(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, 
     for task in tasks:
         part = rows[rows.task == task]
         header, body = _grid(part, ours, peer)
-        out += [f"## {labels.task_label(task)}: {verdict(part)}", "",
+        out += [f"## {_headline(task, part)}", "",
                 "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         out += ["| " + " | ".join(line) + " |" for line in body] + [""]
     return "\n".join(out + [f"- {n}" for n in notes]) + "\n"
@@ -122,8 +170,9 @@ def to_latex(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, not
         part = rows[rows.task == task]
         header, body = _grid(part, ours, peer)
         header[1:3] = [f"{labels.method_label_tex(ours)} (mean, seeds)", f"{labels.method_label_tex(peer)} (range, seeds)"]
-        out += [r"\begin{tabular}{rrrl}", r"\toprule",
-                rf"\multicolumn{{4}}{{l}}{{{labels.tex_escape(labels.task_label(task))}: {verdict(part)}}} \\",
+        header[4] = "training: ours / peer"
+        out += [r"\begin{tabular}{rrrlrl}", r"\toprule",
+                rf"\multicolumn{{6}}{{l}}{{{labels.tex_escape(_headline(task, part))}}} \\",
                 r"\midrule", " & ".join(header) + r" \\", r"\midrule"]
         out += [" & ".join(labels.tex_escape(c).replace("–", "--") for c in line) + r" \\" for line in body]
         out += [r"\bottomrule", r"\end{tabular}", ""]
@@ -135,7 +184,7 @@ def to_html(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, note
     for task in tasks:
         part = rows[rows.task == task]
         header, body = _grid(part, ours, peer)
-        out.append(f"<h2>{html.escape(labels.task_label(task))}: {verdict(part)}</h2><table>")
+        out.append(f"<h2>{html.escape(_headline(task, part))}</h2><table>")
         out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr>")
         out += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in line) + "</tr>" for line in body]
         out.append("</table>")
@@ -145,7 +194,8 @@ def to_html(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, note
 
 def summary(rows: pd.DataFrame, tasks) -> dict:
     """{task: {"verdict", "compared", "below", "no_peer"}}, for scripts and the log."""
-    return {t: {"verdict": verdict(p := rows[rows.task == t]), "compared": int(len(p)),
+    return {t: {"verdict": verdict(p := rows[rows.task == t]), "training": verdict(p, "train_status"),
+                "compared": int(len(p)),
                 "below": int((p.status == "below").sum()), "no_peer": int((p.status == "no peer").sum())}
             for t in tasks}
 

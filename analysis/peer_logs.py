@@ -36,17 +36,18 @@ def resumed_branch(rows: list[dict]) -> list[dict]:
 
 def metrics_rows(peer_metrics_path) -> list[dict]:
     """The peer's training rows (no evaluation rows) under our names, the latest branch of a
-    resumed log; its RewardEMA's range gives actor/ret_scale = max(1, EMA_095 - EMA_005)."""
-    rows = []
+    resumed log, one row per step (its episode and its agent rows at one step merged: a
+    run folder's metrics.jsonl has one row per step); its RewardEMA's range gives
+    actor/ret_scale = max(1, EMA_095 - EMA_005)."""
+    by_step: dict[int, dict] = {}
     for row in resumed_branch(read_live_jsonl(Path(peer_metrics_path))):
-        if "step" not in row or "eval_return" in row:
+        if "step" not in row or "eval_return" in row or len(row) == 1:   # evaluations, bare steps
             continue
-        out = {PEER_KEYS.get(k, k): v for k, v in row.items()}
+        out = by_step.setdefault(int(row["step"]), {"step": int(row["step"])})
+        out.update({PEER_KEYS.get(k, k): v for k, v in row.items() if k != "step"})
         if "EMA_095" in row and "EMA_005" in row:
             out["actor/ret_scale"] = max(1.0, row["EMA_095"] - row["EMA_005"])
-        if len(out) > 1:                           # not a bare {"step"} row
-            rows.append(out)
-    return rows
+    return list(by_step.values())
 
 
 def _episode_returns(eval_dir: Path) -> list[float]:

@@ -59,7 +59,8 @@ def make_peer_check(params: dict, out: dict):
     spec = params["spec"]
     ours, peer = params["methods"]
     after = spec.get("after", peer_check.DEFAULT_AFTER)
-    rows = peer_check.compare(load_runs(params["runs"]).evals, ours, peer, params["tasks"], after)
+    data = load_runs(params["runs"])
+    rows = peer_check.compare(data.evals, ours, peer, params["tasks"], after, metrics=data.metrics)
     notes = [peer_check.criterion_note(after), peer_check.policy_note(params["runs"], ours, peer),
              f"Budget (study profile {params['profile']}): " + "; ".join(params["budget"]) + ".",
              params["description"]]

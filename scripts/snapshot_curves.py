@@ -72,7 +72,7 @@ def main(argv=None) -> int:
         from sd.atomic import atomic_write_text
 
         ours, peer = pair
-        rows = peer_check.compare(data.evals, ours, peer, [args.task], budget=args.budget)
+        rows = peer_check.compare(data.evals, ours, peer, [args.task], budget=args.budget, metrics=data.metrics)
         text = peer_check.to_markdown(
             rows, title=f"Peer check, {args.task} (runs in progress)", ours=ours, peer=peer,
             tasks=[args.task], notes=[peer_check.criterion_note(peer_check.DEFAULT_AFTER),

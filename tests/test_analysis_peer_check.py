@@ -44,6 +44,28 @@ def test_statuses_against_the_interpolated_seed_range():
     assert peer_check.compare(evals(up + PEER), "ours", "peer", [TASK], after=0.0).step.tolist() == [10, 20, 30]
 
 
+def metrics(rows):
+    """rows: (method, seed, step, training return) -> the tidy metrics frame."""
+    return pd.DataFrame([{"task": TASK, "method": m, "seed": s, "step": t, "train/return": float(r)}
+                         for m, s, t, r in rows])
+
+
+def test_training_returns_over_the_stretch_before_each_evaluation():
+    train = metrics([("ours", 0, 15, 30), ("ours", 0, 20, 50), ("ours", 1, 18, 40), ("ours", 1, 30, 5),
+                     ("ours", 0, 30, 15),
+                     ("peer", 0, 12, 10), ("peer", 0, 19, 20), ("peer", 0, 28, 1), ("peer", 0, 31, 1),
+                     ("peer", 1, 16, 60), ("peer", 1, 29, 2)])           # seed 1's log ends at 29
+    rows = peer_check.compare(evals(OURS + PEER), "ours", "peer", [TASK], metrics=train)
+    at20, at30 = rows.iloc[0], rows.iloc[1]
+    # (10, 20]: ours seed 0 mean(30, 50) = 40, seed 1 40 -> 40; the peer 15 and 60 -> within
+    assert (at20.train_ours, at20.train_peer_min, at20.train_peer_max, at20.train_status) == (40.0, 15.0, 60.0, "within")
+    # (20, 30]: ours mean(15, 5) = 10; only peer seed 0 reaches 30: mean(1, 1) -> above
+    assert (at30.train_ours, at30.train_peer_min, at30.train_status) == (10.0, 1.0, "above")
+    assert peer_check.verdict(rows, "train_status") == "pass" and peer_check.verdict(rows) == "fail"
+    bare = peer_check.compare(evals(OURS + PEER), "ours", "peer", [TASK])   # no metrics given
+    assert bare.train_status.tolist() == ["no data", "no data"] and peer_check.verdict(bare, "train_status") == "incomplete"
+
+
 def test_a_peer_that_has_not_evaluated_that_far():
     short = [r for r in PEER if not (r[1] == 1 and r[2] == 35)]     # seed 1 stops at 25
     rows = peer_check.compare(evals(OURS + short), "ours", "peer", [TASK])
@@ -62,6 +84,8 @@ def write_run(root, method, seed, rows, policy):
     (run / "eval.jsonl").write_text("".join(json.dumps({"step": t, "return_mean": r, "returns": [r]}) + "\n"
                                             for _, _, t, r in rows))
     (run / "config.yaml").write_text(f"eval_policy: {policy}\n")
+    (run / "metrics.jsonl").write_text("".join(json.dumps({"step": t, "train/return": r / 2}) + "\n"
+                                               for _, _, t, r in rows))
     (run / "done").write_text("{}")
     return {"task": TASK, "method": method, "seed": seed, "dir": str(run)}
 
@@ -76,14 +100,18 @@ def test_the_pipeline_table_in_every_format(tmp_path):
     out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
     pipeline.make_table(params, out)
     md = out["md"].read_text()
-    assert md.startswith("# Peer") and "## Cheetah Run: fail" in md
-    assert "| 20 | 50.0 (2) | 30.0–50.0 (2) | within |" in md and "| 30 | 15.0 (2) | 70.0–70.0 (2) | below |" in md
+    assert md.startswith("# Peer") and "## Cheetah Run: fail (training returns: fail)" in md
+    # training returns (half the evaluation numbers here): ours at 20 mean(20, 30) = 25 against
+    # the peer's (10, 20] rows, 20 and 10; at 30 ours 7.5 against 30 and 20
+    assert "| 20 | 50.0 (2) | 30.0–50.0 (2) | within | 25.0 / 10.0–20.0 | above |" in md
+    assert "| 30 | 15.0 (2) | 70.0–70.0 (2) | below | 7.5 / 20.0–30.0 | below |" in md
     assert "Evaluation policy: Dreamer* sample, " in md and " mode (a sampled policy" in md
     assert "first 33% of the budget" in md and "30 env steps" in md
     assert pd.read_csv(out["csv"]).status.tolist() == ["within", "below"]
     assert "<td>below</td>" in out["html"].read_text()
     tex = out["tex"].read_text()
     assert tex.count(r"\begin{tabular}") == 1 and "Cheetah Run: fail" in tex and "30.0--50.0" in tex
+    assert tex.count("{") == tex.count("}")
 
 
 def test_config_errors_are_one_line():

@@ -98,6 +98,9 @@ def test_convert_only_writes_eval_and_metrics_jsonl(tmp_path):
     assert [(r["step"], r.get("train/return"), r.get("model_loss")) for r in metrics] == \
         [(0, 7.360527077980805, None), (1000, None, 877.8), (3000, 20.0, None)]
     assert metrics[0]["train/length"] == 500.0 and "train_return" not in metrics[0]
+    log = tmp_path / "two.jsonl"                             # two rows at one step: merged
+    log.write_text('{"step": 5, "train_return": 1.0}\n{"step": 5, "kl": 2.0}\n{"step": 6, "kl": 3.0}\n')
+    assert peer.metrics_rows(log) == [{"step": 5, "train/return": 1.0, "wm/kl": 2.0}, {"step": 6, "wm/kl": 3.0}]
     assert not (tmp_path / "run" / "done").exists()
 
 
