@@ -12,7 +12,7 @@ from tests.helpers import rows
 # test exercises the mask-model path (obs hook -> replay -> objective) in seconds.
 MASK_MODEL = "corrupt-drop0.3+erode1"
 COMMON = ["--size", "tiny", "--render-quality", "fast", "--threads", "1", "--no-progress",
-          "--eval-episodes", "1", "--log-every", "100", "--prefill", "100", "--train-ratio", "64",
+          "--eval-episodes", "1", "--log-every", "100", "--prefill", "100", "--train-ratio", "32",
           "--eval-every", "1000", "--set", "episode_limit=50", "--set", "agent.batch_size=4",
           "--set", "agent.batch_length=16"]
 

@@ -48,3 +48,16 @@ def test_a_users_choice_wins():
                          timeout=300, check=True)
     applied = json.loads(out.stdout.strip().splitlines()[-1])
     assert applied["OMP_WAIT_POLICY"] == "ACTIVE" and applied["malloc_tuned"] is False
+
+
+def test_deterministic_cpu_runs_without_importing_the_compiler():
+    # torch.use_deterministic_algorithms imports torch._inductor (2-4 s per training process)
+    # for a flag only torch.compile reads; setup_torch sets the same switch without it
+    probe = ("import json, sys, torch; from sd.agent.config import make_config; "
+             "from sd.agent.train import setup_torch; setup_torch(make_config(size='tiny')); "
+             "on = torch.are_deterministic_algorithms_enabled(); "
+             "print(json.dumps([on, torch.is_deterministic_algorithms_warn_only_enabled(), "
+             "'torch._inductor' in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", probe], env=_clean_env(), capture_output=True,
+                         text=True, timeout=300, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == [True, False, False]

@@ -26,6 +26,7 @@ train_threads: 1
 masks:
   seed: 0
   segformer_steps: 20
+  segformer_input_size: 64   # frames at their own size: SD-approx's per-step masks 4x cheaper
   eval_frames: 20
 baselines: [random, dreamerpro, repo, tia, tdmpc2]
 analysis:

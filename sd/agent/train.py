@@ -105,8 +105,12 @@ def dump_qualitative(agent: Agent, replay: Replay, path: Path, step: int, frames
 def setup_torch(cfg: RunConfig) -> int:
     threads = cfg.threads or default_threads()
     torch.set_num_threads(threads)
-    if cfg.device == "cpu":
-        torch.use_deterministic_algorithms(True)
+    if cfg.device == "cpu" and cfg.agent.compile:
+        torch.use_deterministic_algorithms(True)         # also sets inductor's flag
+    elif cfg.device == "cpu":
+        # The same switch without torch.use_deterministic_algorithms' import of
+        # torch._inductor (2-4 s per process) for a flag only torch.compile reads.
+        torch._C._set_deterministic_algorithms(True, warn_only=False)
     elif not torch.cuda.is_available():
         raise UserError("--device cuda requested but no CUDA device is available; valid: cpu")
     torch.manual_seed(cfg.seed)

@@ -11,6 +11,8 @@ def mask_fit_options(model):
         options.append(f"--weights {masks['weights'][model]}")
     if model == "segformer" and masks.get("segformer_steps"):
         options.append(f"--steps {masks['segformer_steps']}")
+    if model == "segformer" and masks.get("segformer_input_size"):
+        options.append(f"--input-size {masks['segformer_input_size']}")
     return " ".join(options)
 
 

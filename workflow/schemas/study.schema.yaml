@@ -63,6 +63,14 @@ properties:
         minimum: 1
         default: null
         description: optimiser steps of the SegFormer fit (null = sd masks fit's default)
+      segformer_input_size:
+        type: [integer, "null"]
+        minimum: 32
+        multipleOf: 32
+        default: null
+        description: >
+          SegFormer network input side in pixels (null = sd masks fit's default, 128: frames
+          upsampled 2x); smaller is faster to fit and to predict at every env step
       eval_frames:
         type: integer
         minimum: 1
