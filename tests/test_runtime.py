@@ -30,6 +30,7 @@ def test_sd_train_runs_with_the_measured_defaults(tmp_path, long_timeout):
     out = tmp_path / "run"
     argv = ["train", "--task", "dmc/cartpole-swingup", "--method", "dreamer-star", "--size", "tiny",
             "--steps", "40", "--prefill", "20", "--eval-every", "40", "--eval-episodes", "1",
+            "--train-ratio", "16",       # a few updates (the default 512 would make 320 here)
             "--render-quality", "fast", "--threads", "1", "--set", "episode_limit=20",
             "--set", "agent.batch_size=2", "--set", "agent.batch_length=8", "--out", str(out)]
     proc = subprocess.run([sys.executable, "-m", "sd.cli", *argv], env=_clean_env(),
