@@ -35,7 +35,8 @@ if any(fit[1] == "persam" for fit in study.mask_fits()) and not (
 ):
     print(
         "warning: persam-1 runs need SAM weights: set masks.weights.persam in the study "
-        "(or $SD_SAM_WEIGHTS); without them their fit_mask_model jobs fail",
+        "(or $SD_SAM_WEIGHTS), or have facebook/sam-vit-base in the Hugging Face cache; "
+        "without any of them their fit_mask_model jobs fail",
         file=sys.stderr,
     )
 

@@ -2,7 +2,8 @@
 peer check): at every evaluation of ours after the first part of the budget, is our mean
 test return within the peer's seed range, above it, or below it?
 
-    ours(s)      mean over our seeds of the test return at our evaluation step s
+    ours(s)      mean over our seeds of the test return at our evaluation step s (a seed
+                 whose return is not finite is left out, as on the peer's side)
     peer range   min .. max over the peer's seeds of its test return at s, each seed
                  linearly interpolated between its own evaluations (the two codes evaluate
                  at different steps); a seed that has not evaluated on both sides of s
@@ -10,7 +11,8 @@ test return within the peer's seed range, above it, or below it?
     compared     our steps after x budget < s <= budget (budget: the study's steps; by
                  default our last evaluation step, which it is for finished runs)
     status(s)    above (ours > max) | within (min <= ours <= max) | below (ours < min)
-                 | no peer (no peer seed covers s)
+                 | no peer (no peer seed covers s) | no data (ours not finite) | not reached
+                 (a last row at the budget when our runs have not evaluated there yet)
     verdict      fail if any compared step is below; else pass if every compared step has
                  the peer; else incomplete (the peer has not evaluated that far yet)
     training     the same for the training episodes' return (metrics.jsonl train/return)
@@ -39,6 +41,11 @@ COLUMNS = ["task", "step", "ours_mean", "ours_seeds", "peer_min", "peer_max", "p
 
 
 def _status(mean: float, values: list[float]) -> tuple[float, float, str]:
+    """(peer min, peer max, status); a non-finite number (a diverged run, an evaluation with
+    no episodes) is no evidence either way: "no data" for ours, left out of the peer's range."""
+    values = [v for v in values if np.isfinite(v)]
+    if not np.isfinite(mean):
+        return np.nan, np.nan, "no data"
     if not values:
         return np.nan, np.nan, "no peer"
     lo, hi = min(values), max(values)
@@ -79,9 +86,10 @@ def compare(evals: pd.DataFrame, ours: str, peer: str, tasks, after: float = DEF
         for prev, step in zip([-1] + steps[:-1], steps):
             if step <= after * last or step > last:
                 continue
-            at = mine[mine.step == step]
-            values = [float(np.interp(step, s, r)) for s, r in theirs if s[0] <= step <= s[-1]]
-            mean = float(at.return_mean.mean())
+            at = mine[(mine.step == step) & np.isfinite(mine.return_mean)]    # finite seeds only
+            values = [v for v in (float(np.interp(step, s, r)) for s, r in theirs if s[0] <= step <= s[-1])
+                      if np.isfinite(v)]
+            mean = float(at.return_mean.mean()) if len(at) else np.nan
             lo, hi, status = _status(mean, values)
             row = {"task": task, "step": step, "ours_mean": mean, "ours_seeds": len(at),
                    "peer_min": lo, "peer_max": hi, "peer_seeds": len(values), "status": status,
@@ -93,6 +101,11 @@ def compare(evals: pd.DataFrame, ours: str, peer: str, tasks, after: float = DEF
                 t_lo, t_hi, t_status = _status(row["train_ours"], _window_means(train[peer], prev, step))
                 row.update(train_peer_min=t_lo, train_peer_max=t_hi, train_status=t_status)
             rows.append(row)
+        if steps[-1] < last:            # ours has not evaluated at the budget yet
+            rows.append({"task": task, "step": last, "ours_mean": np.nan, "ours_seeds": 0,
+                         "peer_min": np.nan, "peer_max": np.nan, "peer_seeds": 0,
+                         "status": "not reached", "train_ours": np.nan, "train_peer_min": np.nan,
+                         "train_peer_max": np.nan, "train_status": "not reached"})
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
@@ -101,7 +114,7 @@ def verdict(rows: pd.DataFrame, column: str = "status") -> str:
     train_status: the same for the training returns."""
     if (rows[column] == "below").any():
         return "fail"
-    if rows.empty or rows[column].isin(["no peer", "no data"]).any():
+    if rows.empty or rows[column].isin(["no peer", "no data", "not reached"]).any():
         return "incomplete"
     return "pass"
 
@@ -126,10 +139,17 @@ def policy_note(runs, ours: str, peer: str) -> str:
             f"on most DMC tasks; compare the training returns too).")
 
 
-def criterion_note(after: float) -> str:
-    return (f"Peer check: at each of our evaluations after the first {after:.0%} of the budget, our "
+def criterion_note(after: float, budget: int | None = None) -> str:
+    span = f"the budget ({budget:,} env steps)" if budget else "the budget (our last evaluation)"
+    return (f"Peer check: at each of our evaluations after the first {after:.0%} of {span}, our "
             f"mean over seeds against the peer's seed range (min-max, each seed interpolated "
-            f"linearly between its evaluations); pass when none is below the range.")
+            f"linearly between its evaluations); pass when none is below the range and the peer "
+            f"has evaluated at every one of them (else incomplete).")
+
+
+def notes(runs, ours: str, peer: str, after: float, budget: int | None, *rest: str) -> list[str]:
+    """The lines under a peer-check table (the pipeline's and snapshot_curves')."""
+    return [criterion_note(after, budget), policy_note(runs, ours, peer), *rest]
 
 
 def _num(x: float) -> str:
@@ -140,7 +160,7 @@ def _grid(rows: pd.DataFrame, ours: str, peer: str):
     header = ["step", f"{labels.method_label(ours)} (mean, seeds)",
               f"{labels.method_label(peer)} (range, seeds)", "status",
               "training return since the previous evaluation: ours / peer range", "status"]
-    body = [[f"{r.step:,}", f"{r.ours_mean:.1f} ({r.ours_seeds})",
+    body = [[f"{r.step:,}", f"{_num(r.ours_mean)} ({r.ours_seeds})",
              f"{_num(r.peer_min)}–{_num(r.peer_max)} ({r.peer_seeds})" if r.peer_seeds else "–",
              r.status, f"{_num(r.train_ours)} / " + (f"{_num(r.train_peer_min)}–{_num(r.train_peer_max)}"
                                                      if np.isfinite(r.train_peer_min) else "–"),
@@ -193,7 +213,8 @@ def to_html(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, note
 
 
 def summary(rows: pd.DataFrame, tasks) -> dict:
-    """{task: {"verdict", "compared", "below", "no_peer"}}, for scripts and the log."""
+    """{task: {"verdict", "training" (the training returns' verdict), "compared", "below",
+    "no_peer"}}, for scripts and the log."""
     return {t: {"verdict": verdict(p := rows[rows.task == t]), "training": verdict(p, "train_status"),
                 "compared": int(len(p)),
                 "below": int((p.status == "below").sum()), "no_peer": int((p.status == "no peer").sum())}

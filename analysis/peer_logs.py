@@ -24,7 +24,9 @@ PEER_KEYS = {"train_return": "train/return", "train_length": "train/length",
 
 def resumed_branch(rows: list[dict]) -> list[dict]:
     """A step below the previous row's starts a resumed run's log: the rows from that step
-    on written before it came from an agent that was not kept."""
+    on written before it came from an agent that was not kept. (Only a step *below* the
+    last: training rows share steps, an episode's and the agent's; evaluations are one per
+    step, so eval_rows also replaces a re-evaluation at the same step.)"""
     kept: list[dict] = []
     for row in rows:
         step = row.get("step")
@@ -40,11 +42,19 @@ def metrics_rows(peer_metrics_path) -> list[dict]:
     run folder's metrics.jsonl has one row per step); its RewardEMA's range gives
     actor/ret_scale = max(1, EMA_095 - EMA_005)."""
     by_step: dict[int, dict] = {}
+    episodes: dict[int, int] = {}                 # training episodes logged at each step
     for row in resumed_branch(read_live_jsonl(Path(peer_metrics_path))):
         if "step" not in row or "eval_return" in row or len(row) == 1:   # evaluations, bare steps
             continue
-        out = by_step.setdefault(int(row["step"]), {"step": int(row["step"])})
-        out.update({PEER_KEYS.get(k, k): v for k, v in row.items() if k != "step"})
+        step = int(row["step"])
+        out = by_step.setdefault(step, {"step": step})
+        mapped = {PEER_KEYS.get(k, k): v for k, v in row.items() if k != "step"}
+        if "train/return" in mapped:              # several episodes at one step (its prefill
+            n = episodes[step] = episodes.get(step, 0) + 1      # logs them all at 0): their mean
+            for key in ("train/return", "train/length"):
+                if key in mapped and key in out:
+                    mapped[key] = out[key] + (mapped[key] - out[key]) / n
+        out.update(mapped)
         if "EMA_095" in row and "EMA_005" in row:
             out["actor/ret_scale"] = max(1.0, row["EMA_095"] - row["EMA_005"])
     return list(by_step.values())

@@ -3,8 +3,8 @@ as plain functions of plain data so the tests call them without Snakemake.
 
 `params` is the dict the rule passes (see workflow/rules/analysis.smk `analysis_params`):
 runs (records: task, method, seed, dir), spec (the table/figure entry of the study),
-methods, tasks, profile, description, budget (lines), analysis (final_fraction,
-bootstrap_reps, confidence, seed).
+methods, tasks, profile, description, budget (lines), steps ({method: its runs' step
+budget}), analysis (final_fraction, bootstrap_reps, confidence, seed).
 """
 from __future__ import annotations
 
@@ -59,11 +59,13 @@ def make_peer_check(params: dict, out: dict):
     spec = params["spec"]
     ours, peer = params["methods"]
     after = spec.get("after", peer_check.DEFAULT_AFTER)
+    budget = params.get("steps", {}).get(ours)          # the study's steps of our runs
     data = load_runs(params["runs"])
-    rows = peer_check.compare(data.evals, ours, peer, params["tasks"], after, metrics=data.metrics)
-    notes = [peer_check.criterion_note(after), peer_check.policy_note(params["runs"], ours, peer),
-             f"Budget (study profile {params['profile']}): " + "; ".join(params["budget"]) + ".",
-             params["description"]]
+    rows = peer_check.compare(data.evals, ours, peer, params["tasks"], after, budget=budget,
+                              metrics=data.metrics)
+    notes = peer_check.notes(params["runs"], ours, peer, after, budget,
+                             f"Budget (study profile {params['profile']}): " + "; ".join(params["budget"]) + ".",
+                             params["description"])
     kw = dict(title=spec["title"], ours=ours, peer=peer, tasks=params["tasks"], notes=notes)
     atomic.atomic_write_text(out["md"], peer_check.to_markdown(rows, **kw))
     atomic.atomic_write_text(out["tex"], peer_check.to_latex(rows, **kw))

@@ -261,9 +261,10 @@ def _check_names(study: dict, tasks, where: str, baselines_dir: Path) -> None:
                     raise UserError(f"{where}: {at}.experiments: "
                                     + str(unknown("experiment", exp_name, study["experiments"])))
             exps = [study["experiments"][e] for e in spec["experiments"]]
-            if kind == "tables" and spec.get("kind") == "peer-check" and len(spec.get("methods", ())) != 2:
-                raise UserError(f"{where}: {at}.methods: a peer-check table compares two methods, "
-                                f"[ours, peer]; got {spec.get('methods', 'none')}")
+            if kind == "tables" and spec.get("kind") == "peer-check" and (
+                    len(spec.get("methods", ())) != 2 or len(set(spec["methods"])) != 2):
+                raise UserError(f"{where}: {at}.methods: a peer-check table compares two different "
+                                f"methods, [ours, peer]; got {spec.get('methods', 'none')}")
             if kind == "tables" and "after" in spec and spec.get("kind") != "peer-check":
                 raise UserError(f"{where}: {at}.after: only a peer-check table has it")
             for key in ("methods", "tasks"):

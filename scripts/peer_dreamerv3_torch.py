@@ -520,10 +520,21 @@ def check_resumable(logdir: Path) -> None:
                          f"a fresh agent on old replay: delete {logdir.parent} to start again")
 
 
-def set_aside_unsaved_episodes(logdir: Path) -> list[Path]:
+def _episode_steps(path: Path) -> int:
+    """Policy steps of a saved episode, from its name (...-<length>.npz), as dreamer.py's
+    count_steps (dreamer.py:136-137) counts them."""
+    return int(path.name.rsplit("-", 1)[-1][:-4]) - 1
+
+
+def set_aside_unsaved_episodes(logdir: Path, block_steps: int | None = None) -> list[Path]:
     """Move the train episodes saved after latest.pt (the agent it holds never trained on
     them) to train_eps_after_ckpt/<k>/ (k = 1, 2, ... per resume; kept, not deleted), so the
-    peer's step recount (dreamer.py:222) and replay match its checkpoint. -> the moved files."""
+    peer's step recount (dreamer.py:222) and replay match its checkpoint. -> the moved files.
+
+    It goes by modification times; a copy that did not keep them (`cp -r`) would make most
+    of the replay look newer than the checkpoint. latest.pt is written after every block of
+    `block_steps` policy steps (its eval_every), so more than a block and an episode after
+    it is refused, with one line, rather than moved."""
     ckpt, eps = logdir / "latest.pt", logdir / "train_eps"
     if not ckpt.is_file() or not eps.is_dir():
         return []
@@ -531,9 +542,14 @@ def set_aside_unsaved_episodes(logdir: Path) -> list[Path]:
     later = sorted(f for f in eps.glob("*.npz") if f.stat().st_mtime_ns > saved_at)
     if not later:
         return []
+    steps = sum(_episode_steps(f) for f in later)
+    if block_steps is not None and steps > block_steps + max(_episode_steps(f) for f in later):
+        raise UsageError(f"{eps}: {len(later)} episodes ({steps} policy steps) are newer than latest.pt, "
+                         f"more than one save interval ({block_steps}) holds: were the files copied "
+                         f"without their times? Restore them (cp -p) or move the unsaved ones by hand")
     aside = logdir / "train_eps_after_ckpt"
-    k = 1 + sum(1 for d in aside.iterdir() if d.is_dir()) if aside.is_dir() else 1
-    dest = aside / str(k)
+    taken = [int(d.name) for d in aside.iterdir() if d.is_dir() and d.name.isdigit()] if aside.is_dir() else []
+    dest = aside / str(max(taken, default=0) + 1)
     dest.mkdir(parents=True)
     moved = []
     for f in later:
@@ -601,7 +617,7 @@ def run(args) -> int:
     old_prov = out / "provenance.json"
     if (logdir / "latest.pt").is_file() and old_prov.is_file():
         first = json.loads(old_prov.read_text())
-        moved = set_aside_unsaved_episodes(logdir)
+        moved = set_aside_unsaved_episodes(logdir, int(config["eval_every"]) // int(config["action_repeat"]))
         if cut_half_written_line(logdir / "metrics.jsonl"):
             print(f"cut a half-written last line off {logdir / 'metrics.jsonl'}")
         prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "episodes_set_aside": len(moved)}]}

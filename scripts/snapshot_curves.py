@@ -52,8 +52,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     methods = args.methods.split(",")
     pair = args.peer_check.split(",") if args.peer_check else None
-    if pair is not None and (len(pair) != 2 or not set(pair) <= set(methods)):
-        p.error(f"--peer-check {args.peer_check}: two of --methods ({args.methods}), as OURS,PEER")
+    if pair is not None and (len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(methods)):
+        p.error(f"--peer-check {args.peer_check}: two different methods of --methods ({args.methods}), as OURS,PEER")
     records = [r for r in run_records(args.runs) if r["method"] in methods and r["task"] == args.task]
     if not records:
         print(f"no runs of {args.task} / {', '.join(methods)} with an eval.jsonl under {args.runs}",
@@ -75,9 +75,8 @@ def main(argv=None) -> int:
         rows = peer_check.compare(data.evals, ours, peer, [args.task], budget=args.budget, metrics=data.metrics)
         text = peer_check.to_markdown(
             rows, title=f"Peer check, {args.task} (runs in progress)", ours=ours, peer=peer,
-            tasks=[args.task], notes=[peer_check.criterion_note(peer_check.DEFAULT_AFTER),
-                                      peer_check.policy_note(records, ours, peer),
-                                      f"snapshot of {args.runs}: {state}"])
+            tasks=[args.task], notes=peer_check.notes(records, ours, peer, peer_check.DEFAULT_AFTER,
+                                                      args.budget, f"snapshot of {args.runs}: {state}"))
         path = Path(f"{args.out}-peer-check.md")
         atomic_write_text(path, text)
         print(path)

@@ -161,8 +161,10 @@ def test_imagine_with_the_policy_or_given_actions():
         torch.testing.assert_close(looped[-1], torch.cat([hh, zz], -1))
         short, _, _ = ac.imagine(wm, h, z, torch.Generator().manual_seed(1), horizon=3)
         torch.testing.assert_close(short, feats[:4])                 # a prefix of the same rollout
-        few, _, _ = ac.imagine(wm, h, z, torch.Generator().manual_seed(1), horizon=9, actions=actions[:2])
-        assert few.shape[0] == 3                                      # as many steps as actions given
+        with pytest.raises(ValueError, match="2 actions given for a horizon of 9"):
+            ac.imagine(wm, h, z, torch.Generator().manual_seed(1), horizon=9, actions=actions[:2])
+        few, _, _ = ac.imagine(wm, h, z, torch.Generator().manual_seed(1), horizon=2, actions=actions)
+        assert few.shape[0] == 3                                      # the first 2 of them
 
 
 def masked_by_hand(image, mask):

@@ -44,6 +44,25 @@ def test_statuses_against_the_interpolated_seed_range():
     assert peer_check.compare(evals(up + PEER), "ours", "peer", [TASK], after=0.0).step.tolist() == [10, 20, 30]
 
 
+def test_what_is_not_a_number_is_no_evidence_and_the_budget_must_be_reached():
+    nan = float("nan")
+    ours = [(m, sd, t, nan if (sd, t) == (0, 20) else r) for m, sd, t, r in OURS]   # a diverged row
+    peer = PEER + [("peer", 2, 5, nan), ("peer", 2, 35, nan)]                      # a NaN seed
+    rows = peer_check.compare(evals(ours + peer), "ours", "peer", [TASK])
+    # at 20 our seed 0 is NaN: the mean is seed 1's (60, above 30-50), over 1 seed; the NaN
+    # peer seed is left out of the range: no "within" from a comparison with NaN
+    assert rows.status.tolist() == ["above", "below"] and rows.ours_seeds.tolist() == [1, 2]
+    assert rows.peer_seeds.tolist() == [2, 2] and rows.peer_min[1] == 70.0
+    gone = [(m, sd, t, nan if t == 20 else r) for m, sd, t, r in OURS]            # both seeds
+    assert peer_check.compare(evals(gone + PEER), "ours", "peer", [TASK]).status.tolist() == ["no data", "below"]
+    up = [(m, sd, t, r + 100 if t == 30 else r) for m, sd, t, r in OURS]
+    assert peer_check.verdict(peer_check.compare(evals(up + PEER), "ours", "peer", [TASK])) == "pass"
+    # a budget beyond our last evaluation: a last row says so, and the verdict waits
+    rows = peer_check.compare(evals(up + PEER), "ours", "peer", [TASK], budget=40)
+    assert rows.step.tolist() == [20, 30, 40] and rows.status.tolist()[-1] == "not reached"
+    assert peer_check.verdict(rows) == "incomplete"
+
+
 def metrics(rows):
     """rows: (method, seed, step, training return) -> the tidy metrics frame."""
     return pd.DataFrame([{"task": TASK, "method": m, "seed": s, "step": t, "train/return": float(r)}
@@ -94,7 +113,7 @@ def test_the_pipeline_table_in_every_format(tmp_path):
     runs = [write_run(tmp_path, m, s, [r for r in OURS + PEER if r[0] == name and r[1] == s],
                       "sample" if name == "ours" else "mode")
             for name, m in (("ours", "dreamer-star"), ("peer", "dreamerv3-torch")) for s in (0, 1)]
-    params = {"runs": runs, "spec": {"title": "Peer", "kind": "peer-check"},
+    params = {"runs": runs, "spec": {"title": "Peer", "kind": "peer-check"}, "steps": {"dreamer-star": 30},
               "methods": ["dreamer-star", "dreamerv3-torch"], "tasks": [TASK], "profile": "learn-check",
               "description": "hand-made", "budget": ["30 env steps"], "analysis": {}}
     out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
@@ -106,20 +125,24 @@ def test_the_pipeline_table_in_every_format(tmp_path):
     assert "| 20 | 50.0 (2) | 30.0–50.0 (2) | within | 25.0 / 10.0–20.0 | above |" in md
     assert "| 30 | 15.0 (2) | 70.0–70.0 (2) | below | 7.5 / 20.0–30.0 | below |" in md
     assert "Evaluation policy: Dreamer* sample, " in md and " mode (a sampled policy" in md
-    assert "first 33% of the budget" in md and "30 env steps" in md
+    assert "first 33% of the budget (30 env steps)" in md and "30 env steps" in md
     assert pd.read_csv(out["csv"]).status.tolist() == ["within", "below"]
     assert "<td>below</td>" in out["html"].read_text()
     tex = out["tex"].read_text()
     assert tex.count(r"\begin{tabular}") == 1 and "Cheetah Run: fail" in tex and "30.0--50.0" in tex
     assert tex.count("{") == tex.count("}")
+    pipeline.make_table({**params, "steps": {"dreamer-star": 40}}, out)   # runs short of the budget
+    assert "| 40 | – (0) | – | not reached |" in out["md"].read_text()
 
 
 def test_config_errors_are_one_line():
     def study(**table):
         return {"profile": "learn-check", "tables": {"p": {"title": "p", "experiments": ["cheetah"], **table}}}
-    with pytest.raises(UserError, match=r"a peer-check table compares two methods, \[ours, peer\]") as info:
+    with pytest.raises(UserError, match=r"a peer-check table compares two different methods, \[ours, peer\]") as info:
         load_study(study(kind="peer-check", methods=["dreamer-star", "dreamerv3-torch", "random"]))
     assert "\n" not in str(info.value)
+    with pytest.raises(UserError, match="non-unique"):                   # the schema's check
+        load_study(study(kind="peer-check", methods=["dreamer-star", "dreamer-star"]))
     with pytest.raises(UserError, match="only a peer-check table has it"):
         load_study(study(after=0.5))
     with pytest.raises(UserError, match="kind"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -99,6 +100,11 @@ def test_convert_only_writes_eval_and_metrics_jsonl(tmp_path):
         [(0, 7.360527077980805, None), (1000, None, 877.8), (3000, 20.0, None)]
     assert metrics[0]["train/length"] == 500.0 and "train_return" not in metrics[0]
     log = tmp_path / "two.jsonl"                             # two rows at one step: merged
+    log.write_text('{"step": 5, "train_return": 1.0}\n{"step": 5, "kl": 2.0}\n{"step": 6, "kl": 3.0}\n'
+                   '{"step": 0, "train_return": 2.0, "train_length": 10}\n'    # a resume at 0:
+                   '{"step": 0, "train_return": 4.0, "train_length": 30}\n'    # two prefill episodes
+                   '{"step": 0, "train_return": 9.0, "train_length": 20}\n')
+    assert peer.metrics_rows(log) == [{"step": 0, "train/return": 5.0, "train/length": 20.0}]
     log.write_text('{"step": 5, "train_return": 1.0}\n{"step": 5, "kl": 2.0}\n{"step": 6, "kl": 3.0}\n')
     assert peer.metrics_rows(log) == [{"step": 5, "train/return": 1.0, "wm/kl": 2.0}, {"step": 6, "wm/kl": 3.0}]
     assert not (tmp_path / "run" / "done").exists()
@@ -216,6 +222,17 @@ def test_episodes_saved_after_the_checkpoint_are_set_aside(tmp_path):
     assert peer.set_aside_unsaved_episodes(logdir) == []         # nothing newer now
     (eps / "20261216T090000-u9-501.npz").write_bytes(b"")          # a later stop: a second folder
     assert [f.parent.name for f in peer.set_aside_unsaved_episodes(logdir)] == ["2"]
+    shutil.rmtree(logdir / "train_eps_after_ckpt" / "1")            # numbered past the highest
+    (eps / "20261216T100000-u10-501.npz").write_bytes(b"")
+    assert [f.parent.name for f in peer.set_aside_unsaved_episodes(logdir, 2000)] == ["3"]
+    # more than a save interval plus an episode newer than latest.pt (times lost in a copy):
+    # refused with one line, nothing moved
+    for k in range(6):
+        (eps / f"20261216T11000{k}-c{k}-501.npz").write_bytes(b"")
+    with pytest.raises(peer.UsageError, match=r"6 episodes \(3000 policy steps\) are newer than latest.pt") as info:
+        peer.set_aside_unsaved_episodes(logdir, 2000)
+    assert "\n" not in str(info.value) and len(list(eps.glob("*-c*-501.npz"))) == 6
+    assert len(peer.set_aside_unsaved_episodes(logdir, 2500)) == 6      # within a block + an episode
 
 
 def test_a_half_written_last_log_line_is_cut_before_a_resume(tmp_path):

@@ -134,7 +134,10 @@ def test_learn_check_schedules_the_peer_and_names_its_missing_checkout(tmp_path)
     assert ok.returncode == 0, ok.stdout[-2000:] + ok.stderr[-2000:]
     out = ok.stdout
     assert out.count("rule baseline_dreamerv3_torch:") == 2           # two seeds
-    assert "peer_dreamerv3_torch.py --repo " + str(checkout) in out
+    # the checkout is read in the job's shell, not a param: a param that changed (the
+    # variable unset, the checkout moved) would make Snakemake rerun finished peer runs
+    assert 'peer_dreamerv3_torch.py --repo "${SD_PEER_DREAMERV3_TORCH:-}"' in out
+    assert str(checkout) not in out
     assert "--size cpu --steps 160000 --eval-every 8000 --eval-episodes 10 --train-ratio 64" in out
     assert "--set agent.batch_length=32" in out
 

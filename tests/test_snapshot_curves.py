@@ -30,6 +30,20 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     rows = [json.loads(line) for line in (tmp_path / "copies" / copied[0]).read_text().splitlines()]
     assert rows and "return_mean" in rows[0]
 
+    # the peer check so far, dreamer against sd-gt's seed range, up to a budget: its table
+    check = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                            "--methods", "dreamer,sd-gt", "--out", str(out), "--peer-check", "dreamer,sd-gt",
+                            "--budget", "19000"], capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0, check.stderr
+    table = Path(f"{out}-peer-check.md").read_text()
+    assert "## Cartpole Swingup: " in table and "first 33% of the budget (19,000 env steps)" in table
+    assert "| 19,000 |" in table and "| 20,000 |" not in table
+    for bad in ("dreamer,tia", "dreamer,dreamer", "dreamer"):
+        wrong = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                                "--methods", "dreamer,sd-gt", "--out", str(out), "--peer-check", bad],
+                               capture_output=True, text=True, timeout=300)
+        assert wrong.returncode == 2 and "--peer-check" in wrong.stderr.strip().splitlines()[-1]
+
     none = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/walker-run",
                            "--methods", "dreamer", "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert none.returncode == 2 and len(none.stderr.strip().splitlines()) == 1

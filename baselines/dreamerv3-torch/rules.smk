@@ -7,8 +7,9 @@
 # Its code stays outside the project: point $SD_PEER_DREAMERV3_TORCH at a checkout
 # (git clone https://github.com/NM512/dreamerv3-torch DIR) before running a study that
 # lists it. The run folder follows the baseline contract (baselines/README.md):
-# eval.jsonl (converted from the peer's own logs), config.yaml (the peer config and every
-# difference from ours), provenance.json (its commit), `done` last.
+# eval.jsonl and metrics.jsonl (converted from the peer's own logs, analysis/peer_logs.py),
+# config.yaml (the peer config and every difference from ours), provenance.json (its
+# commit and checkout), `done` last.
 
 PEER_DREAMERV3_TORCH = os.path.join(workflow.basedir, "scripts", "peer_dreamerv3_torch.py")
 
@@ -47,11 +48,12 @@ rule baseline_dreamerv3_torch:
     log:
         RESULTS + "/logs/train/{task}/dreamerv3-torch/seed{seed}.log",
     params:
-        repo=PEER_DREAMERV3_TORCH_REPO or "''",
+        # (the checkout is read in the shell, not a param: a param that changes -- unset,
+        # moved -- would make Snakemake rerun the finished peer runs)
         task=lambda wc: paths.task_from_slug(wc.task),
         args=peer_dreamerv3_torch_args,
         out=lambda wc, output: os.path.dirname(output.done),
     threads: 1
     shell:
-        "{PYTHON} {PEER_DREAMERV3_TORCH} --repo {params.repo} --task {params.task}"
+        "{PYTHON} {PEER_DREAMERV3_TORCH} --repo \"${{SD_PEER_DREAMERV3_TORCH:-}}\" --task {params.task}"
         " --seed {wildcards.seed} {params.args} --threads 1 --quiet --out {params.out} > {log} 2>&1"

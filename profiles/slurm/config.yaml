@@ -35,7 +35,14 @@ set-resources:
   baseline_repo: *training_run
   baseline_tia: *training_run
   baseline_tdmpc2: *training_run
-  baseline_dreamerv3_torch: *training_run
+  # the dreamerv3-torch reference runs one thread (its rule), on the GPU only when the study
+  # sets `device: cuda`
+  baseline_dreamerv3_torch:
+    slurm_partition: "gpu"
+    gpu: 1
+    cpus_per_task: 2
+    mem_mb: 32000
+    runtime: 4320
   baseline_random:
     cpus_per_task: 1
     mem_mb: 4000

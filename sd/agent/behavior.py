@@ -50,8 +50,10 @@ class ActorCritic(nn.Module):
         Returns feats (H+1, N, F), actions (H, N, A), policy entropies (H, N) (None when
         the actions were given)."""
         horizon = self.cfg.imag_horizon if horizon is None else horizon
-        if actions is not None:
-            horizon = min(horizon, len(actions))
+        if actions is not None and len(actions) < horizon:
+            raise ValueError(f"imagine: {len(actions)} actions given for a horizon of {horizon}")
+        if horizon < 1:
+            raise ValueError(f"imagine: horizon {horizon}; at least 1 step")
         feats, taken, ents = [torch.cat([h, z], -1)], [], []
         for t in range(horizon):
             if actions is None:

@@ -75,7 +75,8 @@ def register(sub, bench) -> None:
     p.add_argument("--weights", default=None,
                    help="pretrained weights: a local transformers checkpoint directory or a hub "
                         "id (segformer: e.g. nvidia/mit-b0; default none = the offline substitute "
-                        "trained from the examples alone. persam: a SAM checkpoint, required)")
+                        "trained from the examples alone. persam: a SAM checkpoint, required unless "
+                        "$SD_SAM_WEIGHTS is set or a default one is in the Hugging Face cache)")
     p.add_argument("--steps", type=int, default=None, help="segformer optimiser steps (default 600)")
     p.add_argument("--input-size", type=int, default=None,
                    help="segformer network input side in pixels, a multiple of 32 "

@@ -22,6 +22,8 @@ def analysis_params(spec, runs):
         "analysis": study.config["analysis"],
         # mask models given pretrained weights; the others' labels say "(offline)"
         "pretrained": sorted(m for m, w in study.config["masks"]["weights"].items() if w),
+        # each method's step budget in this output (the peer check compares up to it)
+        "steps": {m: max(r.settings["steps"] for r in runs if r.method == m) for m in sorted({r.method for r in runs})},
         "methods": spec.get("methods") or list(dict.fromkeys(m for e in exps for m in study.experiments[e]["methods"])),
         "tasks": spec.get("tasks") or list(dict.fromkeys(t for e in exps for t in study.experiments[e]["tasks"])),
     }
