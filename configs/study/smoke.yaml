@@ -38,6 +38,7 @@ experiments:
   noise:
     tasks: [dmc/cartpole-swingup]
     methods: [sd-approx@corrupt-drop0.3, naive-l2@corrupt-drop0.3]
+    seeds: [0]          # one seed: the ablation table and noise figure need no spread here
   baselines:
     description: the paper's baselines (baselines/*), one seed each, so CI runs every rule
     tasks: [dmc/cartpole-swingup]
