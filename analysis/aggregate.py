@@ -107,13 +107,8 @@ def load_runs(records) -> Tidy:
 
 def discover_runs(root) -> list[dict]:
     """Records of every finished run under `root` (a results/runs folder): */*/seed*/done."""
-    records = []
-    for done in sorted(Path(root).glob(f"*/*/seed*/{paths.DONE}")):
-        if not paths.is_run_dir_name(done.parent.name):
-            continue                                 # e.g. a copy kept as seed0-to-72k
-        task, method, seed = paths.parse_run_dir(done.parent)
-        records.append({"task": task, "method": method, "seed": seed, "dir": str(done.parent)})
-    return records
+    return [{"task": task, "method": method, "seed": seed, "dir": str(folder)}
+            for task, method, seed, folder in paths.run_dirs(root, paths.DONE)]
 
 
 def _num(value) -> float:

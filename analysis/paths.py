@@ -54,6 +54,14 @@ def is_run_dir_name(name: str) -> bool:
     return name.startswith("seed") and name[4:].isdigit()
 
 
+def run_dirs(root, filename: str):
+    """(task, method, seed, folder) of every run folder root/<slug>/<method>/seed<k>/ that
+    holds `filename`, sorted; folders beside them that are not seed<k> are skipped."""
+    for found in sorted(Path(root).glob(f"*/*/seed*/{filename}")):
+        if is_run_dir_name(found.parent.name):
+            yield (*parse_run_dir(found.parent), found.parent)
+
+
 def parse_run_dir(path) -> tuple[str, str, int]:
     """`.../runs/<slug>/<method>/seed<k>` -> (task, method, seed)."""
     path = Path(path)

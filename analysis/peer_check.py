@@ -156,9 +156,8 @@ def _num(x: float) -> str:
     return "–" if not np.isfinite(x) else f"{x:.1f}"
 
 
-def _grid(rows: pd.DataFrame, ours: str, peer: str):
-    header = ["step", f"{labels.method_label(ours)} (mean, seeds)",
-              f"{labels.method_label(peer)} (range, seeds)", "status",
+def _grid(rows: pd.DataFrame, ours: str, peer: str, label=labels.method_label):
+    header = ["step", f"{label(ours)} (mean, seeds)", f"{label(peer)} (range, seeds)", "status",
               "training return since the previous evaluation: ours / peer range", "status"]
     body = [[f"{r.step:,}", f"{_num(r.ours_mean)} ({r.ours_seeds})",
              f"{_num(r.peer_min)}–{_num(r.peer_max)} ({r.peer_seeds})" if r.peer_seeds else "–",
@@ -168,31 +167,29 @@ def _grid(rows: pd.DataFrame, ours: str, peer: str):
     return header, body
 
 
-def _headline(task: str, part: pd.DataFrame) -> str:
-    return (f"{labels.task_label(task)}: {verdict(part)} (training returns: "
-            f"{verdict(part, 'train_status')})")
+def _sections(rows: pd.DataFrame, ours: str, peer: str, tasks, label=labels.method_label):
+    """Per task, what every format renders: (headline with the verdicts, header, body)."""
+    for task in tasks:
+        part = rows[rows.task == task]
+        headline = (f"{labels.task_label(task)}: {verdict(part)} (training returns: "
+                    f"{verdict(part, 'train_status')})")
+        yield (headline, *_grid(part, ours, peer, label))
 
 
 def to_markdown(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, notes=()) -> str:
     out = [f"# {title}", ""]
-    for task in tasks:
-        part = rows[rows.task == task]
-        header, body = _grid(part, ours, peer)
-        out += [f"## {_headline(task, part)}", "",
-                "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for headline, header, body in _sections(rows, ours, peer, tasks):
+        out += [f"## {headline}", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         out += ["| " + " | ".join(line) + " |" for line in body] + [""]
     return "\n".join(out + [f"- {n}" for n in notes]) + "\n"
 
 
 def to_latex(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, notes=()) -> str:
     out = [f"% {title}"]
-    for task in tasks:
-        part = rows[rows.task == task]
-        header, body = _grid(part, ours, peer)
-        header[1:3] = [f"{labels.method_label_tex(ours)} (mean, seeds)", f"{labels.method_label_tex(peer)} (range, seeds)"]
+    for headline, header, body in _sections(rows, ours, peer, tasks, labels.method_label_tex):
         header[4] = "training: ours / peer"
         out += [r"\begin{tabular}{rrrlrl}", r"\toprule",
-                rf"\multicolumn{{6}}{{l}}{{{labels.tex_escape(_headline(task, part))}}} \\",
+                rf"\multicolumn{{6}}{{l}}{{{labels.tex_escape(headline)}}} \\",
                 r"\midrule", " & ".join(header) + r" \\", r"\midrule"]
         out += [" & ".join(labels.tex_escape(c).replace("–", "--") for c in line) + r" \\" for line in body]
         out += [r"\bottomrule", r"\end{tabular}", ""]
@@ -201,10 +198,8 @@ def to_latex(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, not
 
 def to_html(rows: pd.DataFrame, *, title: str, ours: str, peer: str, tasks, notes=()) -> str:
     out = [f"<h1>{html.escape(title)}</h1>"]
-    for task in tasks:
-        part = rows[rows.task == task]
-        header, body = _grid(part, ours, peer)
-        out.append(f"<h2>{html.escape(_headline(task, part))}</h2><table>")
+    for headline, header, body in _sections(rows, ours, peer, tasks):
+        out.append(f"<h2>{html.escape(headline)}</h2><table>")
         out.append("<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr>")
         out += ["<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in line) + "</tr>" for line in body]
         out.append("</table>")

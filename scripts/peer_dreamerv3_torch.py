@@ -443,13 +443,23 @@ def _provenance(repo: Path, threads: int) -> dict:
             "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
+_REFRESHED: dict[Path, tuple] = {}      # peer log -> ((size, mtime), its evaluation rows)
+
+
 def _refresh(out: Path, logdir: Path) -> list[dict]:
+    """eval.jsonl and metrics.jsonl of <out> from the peer's log, rewritten only when the log
+    has changed since the last call (it is polled every POLL_S seconds) -> evaluation rows."""
     metrics = logdir / "metrics.jsonl"
     if not metrics.is_file():
         return []
+    stat = metrics.stat()
+    seen = _REFRESHED.get(metrics)
+    if seen is not None and seen[0] == (stat.st_size, stat.st_mtime_ns):
+        return seen[1]
     rows = convert(metrics, logdir / "eval_eps")
     write_eval(out, rows)
     write_jsonl(out / "metrics.jsonl", metrics_rows(metrics))   # its training metrics, our names
+    _REFRESHED[metrics] = ((stat.st_size, stat.st_mtime_ns), rows)
     return rows
 
 

@@ -25,14 +25,9 @@ from analysis.aggregate import load_runs  # noqa: E402
 
 def run_records(root: Path) -> list[dict]:
     """Every run folder under root (<task>/<method>/seed<k>/) with an eval.jsonl."""
-    records = []
-    for ev in sorted(Path(root).glob("*/*/seed*/eval.jsonl")):
-        if not paths.is_run_dir_name(ev.parent.name):
-            continue                                 # e.g. a copy kept as seed0-to-72k
-        task, method, seed = paths.parse_run_dir(ev.parent)
-        records.append({"task": task, "method": method, "seed": seed, "dir": str(ev.parent),
-                        "done": (ev.parent / paths.DONE).exists()})
-    return records
+    return [{"task": task, "method": method, "seed": seed, "dir": str(folder),
+             "done": (folder / paths.DONE).exists()}
+            for task, method, seed, folder in paths.run_dirs(root, "eval.jsonl")]
 
 
 def main(argv=None) -> int:
