@@ -17,11 +17,5 @@ rule baseline_dreamerpro:
         run_yaml=lambda wc: run_yaml_text(wc, wc.method),
         out=lambda wc, output: os.path.dirname(output.done),
     threads: study.config["train_threads"]
-    run:
-        config_file = os.path.join(params.out, "run.yaml")
-        write_run_yaml(config_file, params.run_yaml)
-        shell(
-            "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads}"
-            " {PYTHON} {DREAMERPRO_TRAIN} --config {config_file} --threads {threads}"
-            " --out {params.out} > {log} 2>&1"
-        )
+    shell:
+        train_shell("{PYTHON} {DREAMERPRO_TRAIN}")

@@ -34,7 +34,14 @@ analysis:
 experiments:
   dmc:
     tasks: [dmc/cartpole-swingup]
-    methods: [dreamer, sd-gt, sd-approx@segformer-2, random]
+    methods: [dreamer, sd-gt, random]
+  approx:
+    description: >-
+      SD-approx with SegFormer adapted on 2 examples; one seed: its masks, predicted for every
+      frame, make it the smoke's slowest run (~2.5x a Dreamer run)
+    tasks: [dmc/cartpole-swingup]
+    methods: [sd-approx@segformer-2]
+    seeds: [0]
   noise:
     tasks: [dmc/cartpole-swingup]
     methods: [sd-approx@corrupt-drop0.3, naive-l2@corrupt-drop0.3]
@@ -47,7 +54,7 @@ experiments:
 tables:
   final-dmc:
     title: Final test return (smoke)
-    experiments: [dmc]
+    experiments: [dmc, approx]
   ablation:
     title: Selective vs naive L2 on corrupted masks (smoke), beside the paper's numbers
     experiments: [noise]
@@ -59,10 +66,10 @@ figures:
   dmc-curves:
     kind: curves
     title: Test return (smoke)
-    experiments: [dmc, noise, baselines]
+    experiments: [dmc, approx, noise, baselines]
   iou-vs-return:
     kind: iou-vs-return
-    experiments: [dmc, noise]
+    experiments: [dmc, approx, noise]
     methods: [sd-gt, sd-approx@segformer-2, sd-approx@corrupt-drop0.3]
   selective-vs-naive:
     kind: precision-recall
@@ -70,11 +77,11 @@ figures:
     methods: [sd-approx@corrupt-drop0.3, naive-l2@corrupt-drop0.3]
   test-iou-vs-return:
     kind: test-iou-vs-return
-    experiments: [dmc]
+    experiments: [approx]
     methods: [sd-approx@segformer-2]
   qualitative:
     kind: qualitative
-    experiments: [dmc]
+    experiments: [dmc, approx]
     methods: [sd-gt, sd-approx@segformer-2]
   mask-noise:
     kind: noise-sweep

@@ -62,8 +62,15 @@ def run_yaml_text(wildcards, method=None) -> str:
     return yaml.safe_dump(run_config(study_run(wildcards, method)), sort_keys=False)
 
 
-def write_run_yaml(path, text) -> None:
-    """Write a run's run.yaml (atomically) before its training command reads it."""
-    from sd.atomic import atomic_write_text
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    atomic_write_text(path, text)
+def train_shell(command: str) -> str:
+    """The shell command of a training rule (train, baseline_*): write the run's settings
+    (`params.run_yaml`) to <out>/run.yaml atomically (a temp file, then a rename), then run
+    `command --config <out>/run.yaml --threads T --out <out>` with its output in the log.
+    The rule needs params `run_yaml` and `out`. A `shell:` rule, not `run:`: Snakemake
+    starts a second Snakemake process for every `run:` job (~4 s each)."""
+    return (
+        "mkdir -p {params.out:q} && printf '%s' {params.run_yaml:q} > {params.out:q}/run.yaml.tmp"
+        " && mv -f {params.out:q}/run.yaml.tmp {params.out:q}/run.yaml"
+        " && OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} " + command +
+        " --config {params.out:q}/run.yaml --threads {threads} --out {params.out:q} > {log:q} 2>&1"
+    )

@@ -27,12 +27,5 @@ rule train:
             f"--mask-model {os.path.dirname(input.mask_model)}" if "mask_model" in input.keys() else ""
         ),
     threads: study.config["train_threads"]
-    run:
-        config_file = os.path.join(params.out, "run.yaml")
-        write_run_yaml(config_file, params.run_yaml)
-        shell(
-            "OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads}"
-            " {PYTHON} -m sd.cli train --config {config_file} {params.mask_model} --threads {threads}"
-            " --out {params.out}"
-            " > {log} 2>&1"
-        )
+    shell:
+        train_shell("{PYTHON} -m sd.cli train {params.mask_model}")
