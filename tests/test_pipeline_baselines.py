@@ -101,6 +101,18 @@ def test_throwaway_baseline_reaches_the_table(workflow_copy):
     # seeds 0 and 1 return 42 and 43: mean 42.5, SEM 0.5
     assert "| Cartpole Swingup | **42.5 ± 0.5** |" in md
     assert "throwaway" in md.splitlines()[2]
+    # an update of the suite that edits a rule's command does not rerun (start over) the
+    # runs it finished (profiles/default: no `code` rerun trigger) ...
+    rules = repo / "baselines/throwaway/rules.smk"
+    rules.write_text(rules.read_text().replace("{output.done}", "{output.done} && true"))
+    assert "Nothing to be done" in snakemake(repo, study, "-n", "tables")[1]
+    # ... while a changed budget (a param) does
+    config = yaml.safe_load(study.read_text())
+    smoke = yaml.safe_load((repo / "configs/study/smoke.yaml").read_text())
+    config["run"] = {**smoke["run"], "steps": smoke["run"]["steps"] + 200}
+    study.write_text(yaml.safe_dump(config))
+    _, text = snakemake(repo, study, "-n", "tables")
+    assert text.count("rule baseline_throwaway:") == 2 and "Params have changed" in text
 
 
 def _dry_run(args, env):

@@ -8,6 +8,7 @@ jobs: 200                  # at most this many SLURM jobs queued or running at o
 latency-wait: 60           # shared filesystems can show a finished job's files late
 retries: 1                 # a preempted/timed-out training run resumes from its ckpt/
 rerun-incomplete: true
+rerun-triggers: [mtime, params, input, software-env]   # not `code` (profiles/default)
 keep-going: true           # one failed run does not stop the others
 printshellcmds: true
 
