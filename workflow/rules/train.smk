@@ -4,6 +4,7 @@
 # qual/ and, last and atomically, `done`. Only `done` is the rule's output, so Snakemake
 # never takes a half-finished run for a finished one, and it leaves ckpt/ alone: a run
 # that was interrupted resumes from its checkpoint when the rule runs again.
+import shlex
 
 
 def train_inputs(wildcards):
@@ -24,7 +25,8 @@ rule train:
         run_yaml=run_yaml_text,          # the run's settings (common.smk: run_config)
         out=lambda wc, output: os.path.dirname(output.done),
         mask_model=lambda wc, input: (
-            f"--mask-model {os.path.dirname(input.mask_model)}" if "mask_model" in input.keys() else ""
+            f"--mask-model {shlex.quote(os.path.dirname(input.mask_model))}"
+            if "mask_model" in input.keys() else ""
         ),
     threads: study.config["train_threads"]
     shell:
