@@ -25,7 +25,7 @@ def planned(text):
     """rule name -> list of its jobs' outputs, from a dry run's log."""
     jobs = {}
     for rule, outputs in re.findall(r"^(?:local)?rule (\S+):\n(?:    .*\n)*?    output: (.*)$", text, re.M):
-        jobs.setdefault(rule, []).append(outputs)
+        jobs.setdefault(rule, []).append(outputs.removesuffix(" (update)"))   # the flag, shown
     return jobs
 
 

@@ -114,3 +114,22 @@ def test_smoke_profile_end_to_end(tmp_path, long_timeout):
     assert all(f"{n}.png" in report for n in study.figures)
     tables_only = (results / "report-tables.html").read_text()
     assert "final-dmc.html" in tables_only and "dmc-curves.png" not in tables_only
+
+    # a finished run survives a change of the study that reruns it (Snakemake keeps its
+    # update() `done`): another config is refused in one line and `done` restored, a
+    # resumable change is accepted as it is
+    run = study.runs[("dmc/cartpole-swingup", "dreamer", 0)]
+    kept = {name: (tmp_path / run.dir / name).read_bytes() for name in ("done", "eval.jsonl")}
+    profile = yaml.safe_load((REPO / "configs/study/smoke.yaml").read_text())
+    for name, change, refused in (("other", {"eval_episodes": 3}, True),
+                                  ("resumable", {"set": {**profile["run"]["set"], "ckpt_every": 1000}}, False)):
+        edited = tmp_path / f"{name}.yaml"
+        edited.write_text(yaml.safe_dump({"profile": "smoke", "run": {**profile["run"], **change}}))
+        args = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "-j1",
+                f"{run.dir}/done", "--configfile", str(edited)]
+        result = subprocess.run(args, capture_output=True, text=True, timeout=600)
+        text = result.stdout + result.stderr
+        assert "Params have changed" in text and (result.returncode != 0) == refused, text[-3000:]
+        assert ("holds a finished run of another config (eval_episodes: 2 -> 3)" in text) == refused
+        assert {n: (tmp_path / run.dir / n).read_bytes() for n in kept} == kept
+    assert "Nothing to be done" in snakemake(tmp_path, "-n", f"{run.dir}/done", "--configfile", str(edited))

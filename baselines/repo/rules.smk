@@ -9,7 +9,7 @@ REPO_TRAIN = baseline_file("repo", "train.py")
 
 rule baseline_repo:
     output:
-        done=RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE,
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:

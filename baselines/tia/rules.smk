@@ -4,7 +4,7 @@ TIA_TRAIN = baseline_file("tia", "train.py")
 
 rule baseline_tia:
     output:
-        done=RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE,
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:

@@ -66,8 +66,13 @@ def train_shell(command: str) -> str:
     """The shell command of a training rule (train, baseline_*): write the run's settings
     (`params.run_yaml`) to <out>/run.yaml atomically (a temp file, then a rename), then run
     `command --config <out>/run.yaml --threads T --out <out>` with its output in the log.
-    The rule needs params `run_yaml` and `out`. A `shell:` rule, not `run:`: Snakemake
-    starts a second Snakemake process for every `run:` job (~4 s each)."""
+    The rule needs params `run_yaml` and `out`, and declares its `done` as
+    `update(...)`: Snakemake deletes a job's other outputs before running it, so a finished
+    run rerun for changed settings would lose its `done` and the training command would
+    start over on its folder; with `update`, the command's own checks decide (continue a
+    kept checkpoint to a longer budget, accept a resumable change, or refuse another config
+    in one line, whereupon Snakemake restores `done`). A `shell:` rule, not `run:`:
+    Snakemake starts a second Snakemake process for every `run:` job (~4 s each)."""
     return (
         "mkdir -p {params.out:q} && printf '%s' {params.run_yaml:q} > {params.out:q}/run.yaml.tmp"
         " && mv -f {params.out:q}/run.yaml.tmp {params.out:q}/run.yaml"

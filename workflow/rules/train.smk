@@ -3,7 +3,9 @@
 # and calls `sd train --config run.yaml`. `sd train` writes config.yaml, provenance.json, metrics.jsonl, eval.jsonl, tb/, ckpt/,
 # qual/ and, last and atomically, `done`. Only `done` is the rule's output, so Snakemake
 # never takes a half-finished run for a finished one, and it leaves ckpt/ alone: a run
-# that was interrupted resumes from its checkpoint when the rule runs again.
+# that was interrupted resumes from its checkpoint when the rule runs again. `done` is an
+# update() output: a finished run whose settings changed keeps it, and `sd train` decides
+# (extends, accepts or refuses; common.smk: train_shell).
 import shlex
 
 
@@ -16,7 +18,7 @@ rule train:
     input:
         unpack(train_inputs),
     output:
-        done=RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE,
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:
