@@ -251,6 +251,13 @@ def test_config_presets_and_overrides():
     assert c.agent.units == 48 and c.train_ratio == 64.0 and c.agent.loss_scales["image"] == 2.0
     assert config_differences(to_dict(s), to_dict(c))
     assert config_differences(to_dict(s), to_dict(make_config(size="s", steps=5))) == []
+    # a run started before a field existed: the field at its default is no difference,
+    # at another value it is; a field the old config has and the new one lacks differs
+    old = to_dict(s)
+    del old["agent"]["unimix"], old["eval_policy"]
+    assert config_differences(old, to_dict(s)) == []
+    assert config_differences(old, to_dict(make_config(size="s", sets=["eval_policy=mode"]))) == ["eval_policy"]
+    assert config_differences(to_dict(s), old) == ["agent.unimix", "eval_policy"]
 
 
 @pytest.mark.parametrize("kwargs,match", [

@@ -277,10 +277,16 @@ def flatten(tree: dict, prefix: str = "") -> dict:
 
 
 def config_differences(old: dict, new: dict, ignore=RESUMABLE_CHANGES) -> list[str]:
-    """Dotted keys whose values differ between two resolved configs (as dicts)."""
+    """Dotted keys whose values differ between two resolved configs (as dicts). A key the
+    old config lacks is no difference while the new one holds the field's default: a field
+    added to the suite after the run was started (its default keeps the old behaviour, the
+    suite's rule for new fields), so updating the suite does not make the run unresumable.
+    A field at another value, or one the old config has and the new one lacks, differs."""
     a, b = flatten(old), flatten(new)
+    defaults = flatten(to_dict(RunConfig()))
     keys = sorted(set(a) | set(b))
-    return [k for k in keys if k not in ignore and a.get(k, "<missing>") != b.get(k, "<missing>")]
+    return [k for k in keys if k not in ignore and a.get(k, "<missing>") != b.get(k, "<missing>")
+            and not (k not in a and k in defaults and b[k] == defaults[k])]
 
 
 def default_threads() -> int:
