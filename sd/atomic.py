@@ -15,11 +15,22 @@ from typing import Callable, IO
 MODE = 0o644
 
 
+def _fsync(path: str | os.PathLike) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike):
+def atomic_path(path: str | os.PathLike, durable: bool = False):
     """Yield a temp path beside `path` (same suffix, so writers that infer the format from
     the extension -- matplotlib, pandas -- still do the right thing); rename it over `path`
-    with mode 0644 on success, delete it on error."""
+    with mode 0644 on success, delete it on error. `durable`: the file's data reach the
+    disk before the rename and the rename before returning (fsync of the file, then of its
+    folder), so a machine that crashes right after cannot bring back an empty or truncated
+    file under the name -- for checkpoints and replay, which a long run resumes from."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}")
@@ -27,15 +38,21 @@ def atomic_path(path: str | os.PathLike):
     try:
         yield Path(tmp)
         os.chmod(tmp, MODE)
+        if durable:
+            _fsync(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    if durable:
+        _fsync(path.parent)
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) -> Path:
-    """write(f) into a binary file object that becomes `path` atomically."""
-    with atomic_path(path) as tmp:
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None],
+                 durable: bool = False) -> Path:
+    """write(f) into a binary file object that becomes `path` atomically (`durable`: see
+    atomic_path)."""
+    with atomic_path(path, durable) as tmp:
         with open(tmp, "wb") as f:
             write(f)
     return Path(path)

@@ -57,3 +57,19 @@ def test_analysis_outputs_are_world_readable(tmp_path):
     pipeline.atomic.atomic_write_text(tmp_path / "t.md", "| a |\n")
     assert _mode(tmp_path / "t.md") == 0o644
     assert pipeline.atomic is atomic
+
+
+def test_durable_writes_reach_the_disk_before_and_after_the_rename(tmp_path, monkeypatch):
+    atomic.atomic_write(tmp_path / "real.pt", lambda f: f.write(b"w"), durable=True)   # the real fsyncs
+    assert (tmp_path / "real.pt").read_bytes() == b"w"
+    synced = []
+    monkeypatch.setattr(atomic, "_fsync", lambda p: synced.append((str(p), os.path.exists(tmp_path / "ckpt.pt"))))
+    atomic.atomic_write(tmp_path / "plain.bin", lambda f: f.write(b"x"))
+    assert synced == []                                   # the default: no fsync
+    atomic.atomic_write(tmp_path / "ckpt.pt", lambda f: f.write(b"weights"), durable=True)
+    (temp, renamed_yet), (folder, renamed) = synced
+    # the temp file's data first, while the name still holds the old file (here: none) ...
+    assert os.path.dirname(temp) == str(tmp_path) and temp.endswith(".tmp.pt") and not renamed_yet
+    # ... then the folder, after the rename
+    assert folder == str(tmp_path) and renamed
+    assert (tmp_path / "ckpt.pt").read_bytes() == b"weights" and _mode(tmp_path / "ckpt.pt") == 0o644

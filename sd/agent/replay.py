@@ -49,7 +49,8 @@ class Replay:
     def _write_chunk(self, index: int) -> None:
         if not self.directory:
             return
-        atomic_write(self.directory / f"{index:06d}.npz", lambda f: np.savez(f, **self.chunks[index]))
+        atomic_write(self.directory / f"{index:06d}.npz", lambda f: np.savez(f, **self.chunks[index]),
+                     durable=True)
 
     def _evict(self) -> None:
         oldest_kept = (self.count - self.capacity) // self.chunk  # chunks fully out of window

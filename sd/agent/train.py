@@ -412,20 +412,20 @@ class Run:
                  "global_rng": global_rng_state(),
                  "log_offsets": self.log.offsets()}
         state["counters"]["wall"] = c.wall + time.time() - self.start_time
-        atomic_write(self.ckpt_path, lambda f: torch.save(state, f))
+        atomic_write(self.ckpt_path, lambda f: torch.save(state, f), durable=True)
 
     def finish(self) -> dict:
         """final.pt (the models), the CSV copies, then `done` (the summary) last."""
         cfg, c, out = self.cfg, self.counters, self.out
         final = {"version": CKPT_VERSION, "config": to_dict(cfg), "modules": self.agent.state_dict()}
-        atomic_write(out / "ckpt" / "final.pt", lambda f: torch.save(final, f))
+        atomic_write(out / "ckpt" / "final.pt", lambda f: torch.save(final, f), durable=True)
         self.log.export_csv()
         evals = self.log.rows("eval.jsonl")
         summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed, "steps": c.step,
                    "updates": c.updates, "episodes": c.episodes, "evals": len(evals),
                    "final_return_mean": evals[-1]["return_mean"] if evals else None,
                    "wall_seconds": c.wall + time.time() - self.start_time}
-        atomic_write_text(out / "done", json.dumps(summary, indent=1))
+        atomic_write(out / "done", lambda f: f.write(json.dumps(summary, indent=1).encode()), durable=True)
         # The replay and the resume checkpoint are only needed to resume or extend; the
         # replay is the bulk of the folder (~12 KB a step). final.pt keeps the trained models.
         if not cfg.keep_checkpoint:
