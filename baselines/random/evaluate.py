@@ -9,23 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import yaml
-
-
-def atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
 
 
 def episode(env, rng, limit: int) -> tuple[float, int]:
@@ -56,6 +47,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     import sd.envs
+    from sd.atomic import atomic_write_text as atomic_write   # 0644, no temp file left on error
     from sd.errors import UserError
 
     try:
