@@ -17,9 +17,10 @@
 # run that is extended later would bring its later ones). Per run on one core
 # of the 2-core machine ~2.5-3 h when the machine is quiet (BENCHMARKS.md; TD-MPC2 ~4 h),
 # two at a time. The paper: size S, train ratio 512, batch 16 x 64, 1M env steps, after
-# which Dreamer "fails across all tasks" (its DMC comparison with Dreamer; the curves' numbers are not in its
-# text, its tables give final returns only). A gap can show only once Dreamer* has left the
-# random level: here between 40k and 64k env steps (RESULTS.md, learn-check).
+# which Dreamer "fails across all tasks" (its DMC comparison with Dreamer; the curves'
+# numbers are not in its text, its tables give final returns only). A gap can show only
+# once Dreamer* has left the random level: here between 40k and 64k env steps (RESULTS.md,
+# learn-check).
 description: >-
   cheetah-sd profile: Dreamer and SD-GT on distracted cheetah-run, Dreamer* on the clean env,
   at the learn-check budget: size cpu (deter 256, 16x16 latents, CNN depth 8), batch 16 x 32,

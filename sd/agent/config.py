@@ -281,7 +281,8 @@ def config_differences(old: dict, new: dict, ignore=RESUMABLE_CHANGES) -> list[s
     old config lacks is no difference while the new one holds the field's default: a field
     added to the suite after the run was started (its default keeps the old behaviour, the
     suite's rule for new fields), so updating the suite does not make the run unresumable.
-    A field at another value, or one the old config has and the new one lacks, differs."""
+    A field at another value, one the old config has and the new one lacks, or a new key
+    that is not a RunConfig/AgentConfig field (a baseline's own hyperparameter) differs."""
     a, b = flatten(old), flatten(new)
     defaults = flatten(to_dict(RunConfig()))
     keys = sorted(set(a) | set(b))
