@@ -258,6 +258,13 @@ def test_config_presets_and_overrides():
     assert config_differences(old, to_dict(s)) == []
     assert config_differences(old, to_dict(make_config(size="s", sets=["eval_policy=mode"]))) == ["eval_policy"]
     assert config_differences(to_dict(s), old) == ["agent.unimix", "eval_policy"]
+    # what a run used, recorded only by later versions (the mask model's digest): its
+    # absence is no difference, another recorded value is
+    del old["mask_model_digest"]
+    fit = make_config(size="s", sets=["mask_model_digest=abc"])
+    assert config_differences(old, to_dict(fit)) == []
+    refit = make_config(size="s", sets=["mask_model_digest=def"])
+    assert config_differences(to_dict(fit), to_dict(refit)) == ["mask_model_digest"]
 
 
 @pytest.mark.parametrize("kwargs,match", [

@@ -168,6 +168,35 @@ def test_checkpoint_with_a_pickled_object_is_refused(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "refusing checkpoint" in err
 
 
+def test_a_refitted_mask_model_makes_its_runs_another_config(tmp_path):
+    """A run records the digest of its mask model's model.json; after a refit (a new
+    model.json in the same folder) its finished folder is refused in one line, not reused."""
+    from sd.agent.config import make_config, to_dict
+    from sd.agent.train import record_mask_model, train
+    from sd.errors import UserError
+    from sd.masks.base import write_model_json
+
+    model, out = tmp_path / "model", tmp_path / "run"
+    fit = {"spec": "segformer-2", "name": "segformer-2", "label": "SF-2", "kind": "segformer"}
+    write_model_json(model, {**fit, "created": "2026-12-17T01:00:00"})
+    cfg = make_config(size="tiny", task="dmc/cartpole-swingup", method="sd-approx@segformer-2",
+                      steps=100, out=str(out), mask_model=str(model))
+    finished = make_config(size="tiny", task="dmc/cartpole-swingup", method="sd-approx@segformer-2",
+                           steps=100, out=str(out), mask_model=str(model))
+    record_mask_model(finished)
+    assert finished.mask_model_digest and len(finished.mask_model_digest) == 16
+    out.mkdir()
+    (out / "config.yaml").write_text(yaml.safe_dump(to_dict(finished)))
+    (out / "done").write_text(json.dumps({"steps": 100}))
+    assert train(cfg) == {"steps": 100}                    # the same fit: the run is reused
+    write_model_json(model, {**fit, "created": "2026-12-17T02:00:00"})     # a refit
+    with pytest.raises(UserError, match="finished run of another config .mask_model_digest: ") as exc:
+        train(make_config(size="tiny", task="dmc/cartpole-swingup", method="sd-approx@segformer-2",
+                          steps=100, out=str(out), mask_model=str(model)))
+    assert len(str(exc.value).splitlines()) == 1
+    assert (out / "done").exists()
+
+
 def test_global_rng_state_round_trips_through_a_safe_checkpoint(tmp_path):
     import random
 

@@ -127,6 +127,10 @@ class RunConfig:
     render_quality: str = "default"  # default | fast (see sd.envs)
     episode_limit: int = 0    # 0 = the env's own episode length; >0 truncates earlier (tests)
     mask_model: str | None = None  # folder of a fitted mask model (used by obs_hook factories)
+    mask_model_digest: str | None = None  # set by `sd train` from mask_model's model.json
+                              # (sd.masks.base.model_digest), not by hand: a refitted model
+                              # makes the run another config, so it is neither resumed nor
+                              # reused with masks from the old fit
     progress: bool = True     # tqdm progress bar on stderr
     agent: AgentConfig = field(default_factory=AgentConfig)
     baseline: dict = field(default_factory=dict)  # hyperparameters of a baseline built on
@@ -134,6 +138,9 @@ class RunConfig:
                               # the baseline checks the names and fills in its defaults
 
 
+# Fields an older run may lack whatever their new value: they record what the run used
+# (the suite did not record it then), so their absence is not a difference.
+RECORDED_LATER = {"mask_model_digest"}
 # Run fields that may change between a checkpoint and its resume (they change no result).
 RESUMABLE_CHANGES = {"steps", "device", "threads", "progress", "out", "ckpt_every", "eval_envs",
                      "keep_checkpoint"}
@@ -254,7 +261,7 @@ def _coerce(key, fld, current, value):
             return int(float(value)) if isinstance(value, str) else int(value)
         if kind is float:
             return float(value)
-        if kind is str or fld.name == "mask_model":
+        if kind is str or fld.name in ("mask_model", "mask_model_digest"):
             return None if value is None else str(value)
     except (TypeError, ValueError):
         raise UserError(f"{key}={value!r} is not a valid {kind.__name__}") from None
@@ -282,12 +289,13 @@ def config_differences(old: dict, new: dict, ignore=RESUMABLE_CHANGES) -> list[s
     added to the suite after the run was started (its default keeps the old behaviour, the
     suite's rule for new fields), so updating the suite does not make the run unresumable.
     A field at another value, one the old config has and the new one lacks, or a new key
-    that is not a RunConfig/AgentConfig field (a baseline's own hyperparameter) differs."""
+    that is not a RunConfig/AgentConfig field (a baseline's own hyperparameter) differs,
+    except a RECORDED_LATER key, which an older config may lack whatever its new value."""
     a, b = flatten(old), flatten(new)
     defaults = flatten(to_dict(RunConfig()))
     keys = sorted(set(a) | set(b))
     return [k for k in keys if k not in ignore and a.get(k, "<missing>") != b.get(k, "<missing>")
-            and not (k not in a and k in defaults and b[k] == defaults[k])]
+            and not (k not in a and (k in RECORDED_LATER or k in defaults and b[k] == defaults[k]))]
 
 
 def default_threads() -> int:

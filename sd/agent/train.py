@@ -162,11 +162,22 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory, *,
     is not a row of configs/methods.yaml; cfg.method then just names the run) and an
     `agent_factory(agent_cfg, spec, action_dim, device, seed) -> Agent`, usually an Agent
     subclass that adds its modules, loss terms and hooks."""
+    record_mask_model(cfg)
     summary = finished_run(Path(cfg.out), cfg)
     if summary is not None:
         return summary
     configure_process()        # the measured process defaults (sd/runtime.py) if no entry point did
     return run_loop(Run(cfg, obs_hook_factory, spec, agent_factory))  # built fresh or restored
+
+
+def record_mask_model(cfg: RunConfig) -> None:
+    """Put the digest of the fit in cfg.mask_model (if any) into the config, so a run made
+    with one fit is neither resumed nor reused (a finished run) after a refit: the config
+    check refuses it in one line. Snakemake reruns such a run because its model.json is newer."""
+    if cfg.mask_model:
+        from sd.masks.base import model_digest
+
+        cfg.mask_model_digest = model_digest(cfg.mask_model)
 
 
 def run_loop(run: "Run") -> dict:

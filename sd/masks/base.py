@@ -14,6 +14,7 @@ A model directory holds `model.json` (written last, atomically) and the weights.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
 import json
 import os
@@ -104,6 +105,14 @@ def read_model_json(directory) -> dict:
     if not isinstance(info, dict) or info.get("kind") not in _KINDS:
         raise UserError(f"corrupt {path}: 'kind' must be one of {', '.join(sorted(_KINDS))}")
     return info
+
+
+def model_digest(model_dir) -> str:
+    """A short SHA-1 of the folder's model.json, which names the fit: `sd masks fit` writes
+    it last, with the request and the time of the fit, so a refit changes it (a cached fit
+    does not). Training runs record it (RunConfig.mask_model_digest)."""
+    read_model_json(model_dir)                     # a one-line error when it is no model folder
+    return hashlib.sha1((Path(model_dir) / MODEL_FILE).read_bytes()).hexdigest()[:16]
 
 
 def mask_model_label(model_dir) -> str:
