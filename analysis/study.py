@@ -69,8 +69,10 @@ class Run:
                                     self.mask_seed, self.results)
 
     def record(self) -> dict:
-        """Plain dict for Snakemake params / analysis scripts."""
-        return {"task": self.task, "method": self.method, "seed": self.seed, "dir": self.dir}
+        """Plain dict for Snakemake params / analysis scripts; `steps` is the study's budget
+        for the run (the analysis reads no evaluation past it)."""
+        return {"task": self.task, "method": self.method, "seed": self.seed, "dir": self.dir,
+                "steps": self.settings.get("steps")}
 
 
 @dataclass

@@ -98,3 +98,17 @@ def test_malformed_logs_name_file_and_line(tmp_path):
     with pytest.raises(RunLogError, match="missing"):
         load_run({"task": "dmc/cheetah-run", "method": "dreamer", "seed": 0,
                   "dir": str(tmp_path / "nowhere")})
+
+
+def test_a_run_is_read_up_to_its_study_budget(tmp_path, capsys):
+    """A folder holding more than the study asked for (copied from a longer study, or
+    extended later) is read up to the budget, so "final" is final at the budget."""
+    (tmp_path / "eval.jsonl").write_text("".join(
+        f'{{"step": {s}, "return_mean": {s / 100}, "returns": [{s / 100}]}}\n' for s in (0, 100, 200, 300)))
+    (tmp_path / "metrics.jsonl").write_text("".join(f'{{"step": {s}, "loss/image": 1.0}}\n' for s in (100, 200, 300)))
+    record = {"task": "dmc/cheetah-run", "method": "dreamer", "seed": 0, "dir": str(tmp_path)}
+    assert load_run(record).evals["step"].tolist() == [0, 100, 200, 300]
+    data = load_run({**record, "steps": 200})
+    assert data.evals["step"].tolist() == [0, 100, 200] and data.episodes["step"].max() == 200
+    assert data.metrics["step"].tolist() == [100, 200]
+    assert "1 evaluation(s) after the budget of 200 steps left out (up to step 300)" in capsys.readouterr().out
