@@ -49,6 +49,8 @@ def test_user_errors_are_one_line(tmp_path, capsys, override, match):
 @pytest.mark.slow
 def test_run_folder_contract_and_noop_rerun(tmp_path, capsys):
     out = tmp_path / "run"
+    (out / "qual").mkdir(parents=True)       # a picture of an earlier run in the folder
+    (out / "qual" / "step00000100.png").write_bytes(b"old")
     assert main(train_args(out, steps=300, method="dreamer-star",
                            extra=["--eval-every", "200", "--ckpt-every", "100"])) == 0
     for name in ("config.yaml", "provenance.json", "metrics.jsonl", "eval.jsonl", "metrics.csv",
@@ -69,7 +71,8 @@ def test_run_folder_contract_and_noop_rerun(tmp_path, capsys):
     assert all(len(r["returns"]) == 1 and r["iou_mean"] is None for r in evals)
     done = json.loads((out / "done").read_text())
     assert done["steps"] == 300 and done["evals"] == 3
-    # a qualitative dump per eval once replay holds frames (none at step 0)
+    # a qualitative dump per eval once replay holds frames (none at step 0); the older
+    # run's picture is gone
     assert sorted(p.name for p in (out / "qual").glob("*.png")) == ["step00000200.png", "step00000300.png"]
     before = (out / "metrics.jsonl").read_bytes()
     same = train_args(out, steps=300, method="dreamer-star", extra=["--eval-every", "200"])

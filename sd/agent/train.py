@@ -279,6 +279,7 @@ class Run:
         self.keys = None                               # replay keys, from the first observation
         self._write_config_and_provenance(resumed=ckpt is not None)
         self.log = RunLog(out, ckpt["log_offsets"] if ckpt else None, purge_step=c.step if ckpt else None)
+        _drop_qualitative(out / "qual", after=c.step if ckpt else -1)   # as the logs are cut
         self.start_time = time.time()
         self.interval = {"time": time.time(), "step": c.step, "updates": c.updates}
         self.bar = _progress(cfg, c.step)
@@ -451,6 +452,15 @@ class Run:
         self.driver.env.close()
         for d in self.eval_drivers:
             d.env.close()
+
+
+def _drop_qualitative(folder: Path, after: int) -> None:
+    """Remove the qualitative PNGs of evaluations after env step `after` (all of them for a
+    fresh run): a folder started over, or resumed from an earlier checkpoint, shows only
+    pictures of the run it holds."""
+    for png in folder.glob("step*.png"):
+        if png.stem[4:].isdigit() and int(png.stem[4:]) > after:
+            png.unlink()
 
 
 def _progress(cfg: RunConfig, initial: int):
