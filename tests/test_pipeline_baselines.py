@@ -21,22 +21,33 @@ THROWAWAY_RUN = baseline_file("throwaway", "fake_run.py")
 
 rule baseline_throwaway:
     output:
-        done=RESULTS + "/runs/{task}/throwaway/seed{seed}/" + paths.DONE,
+        done=update(RESULTS + "/runs/{task}/throwaway/seed{seed}/" + paths.DONE),  # train_shell
+    log:
+        RESULTS + "/logs/train/{task}/throwaway/seed{seed}.log",
     params:
-        steps=lambda wc: run_settings(wc, "throwaway")["steps"],
-        every=lambda wc: run_settings(wc, "throwaway")["eval_every"],
+        run_yaml=lambda wc: run_yaml_text(wc, "throwaway"),
+        out=lambda wc, output: os.path.dirname(output.done),
+    threads: 1
     shell:
-        "{PYTHON} {THROWAWAY_RUN} {params.steps} {params.every} {wildcards.seed} {output.done}"
+        train_shell("{PYTHON} {THROWAWAY_RUN}")
 '''
 FAKE_RUN = '''
-import json, os, sys
+import argparse, json, os, sys
 from pathlib import Path
-steps, every, seed, done = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4])
+import yaml
+parser = argparse.ArgumentParser()
+parser.add_argument("--config"), parser.add_argument("--threads"), parser.add_argument("--out")
+args = parser.parse_args()
+cfg, out = yaml.safe_load(Path(args.config).read_text()), Path(args.out)
+steps, every, seed = cfg["steps"], cfg["eval_every"], cfg["seed"]
+if steps > 100_000:
+    sys.exit(f"throwaway: refusing {steps} steps")
 rows = [{"step": s, "return_mean": 42.0 + seed, "returns": [42.0 + seed]} for s in range(0, steps + 1, every)]
-(done.parent / "eval.jsonl").write_text("".join(json.dumps(r) + "\\n" for r in rows))
-tmp = done.with_name(".done.tmp")
+(out / "eval.jsonl").write_text("".join(json.dumps(r) + "\\n" for r in rows))
+tmp = out / ".done.tmp"
 tmp.write_text(json.dumps({"evaluations": len(rows)}))
-os.replace(tmp, done)
+os.replace(tmp, out / "done")
+print(f"trained seed {seed} for {steps} steps")
 '''
 
 
@@ -63,13 +74,13 @@ def workflow_copy(tmp_path):
     return repo, study
 
 
-def snakemake(repo, study, *args):
+def snakemake(repo, study, *args, ok=True):
     work = repo.parent / "work"
     work.mkdir(exist_ok=True)
     result = subprocess.run([str(SNAKEMAKE), "-s", str(repo / "Snakefile"), "-d", str(work),
                              "--configfile", str(study), *args],
                             capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert (result.returncode == 0) == ok, result.stdout[-3000:] + result.stderr[-3000:]
     return work, result.stdout + result.stderr
 
 
@@ -104,15 +115,31 @@ def test_throwaway_baseline_reaches_the_table(workflow_copy):
     # an update of the suite that edits a rule's command does not rerun (start over) the
     # runs it finished (profiles/default: no `code` rerun trigger) ...
     rules = repo / "baselines/throwaway/rules.smk"
-    rules.write_text(rules.read_text().replace("{output.done}", "{output.done} && true"))
+    rules.write_text(rules.read_text().replace("{PYTHON} {THROWAWAY_RUN}", "{PYTHON} -u {THROWAWAY_RUN}"))
     assert "Nothing to be done" in snakemake(repo, study, "-n", "tables")[1]
     # ... while a changed budget (a param) does
     config = yaml.safe_load(study.read_text())
     smoke = yaml.safe_load((repo / "configs/study/smoke.yaml").read_text())
-    config["run"] = {**smoke["run"], "steps": smoke["run"]["steps"] + 200}
+    steps = smoke["run"]["steps"] + 200
+    config["run"] = {**smoke["run"], "steps": steps}
     study.write_text(yaml.safe_dump(config))
     _, text = snakemake(repo, study, "-n", "tables")
     assert text.count("rule baseline_throwaway:") == 2 and "Params have changed" in text
+    # train_shell: Snakemake's log holds the last attempt, the run folder's train.log every
+    # attempt under a dated line; a failing command fails the job (through the tee)
+    snakemake(repo, study, "-j2", "tables")
+    run = work / "results/smoke/runs/dmc-cartpole-swingup/throwaway/seed1"
+    log = work / "results/smoke/logs/train/dmc-cartpole-swingup/throwaway/seed1.log"
+    assert log.read_text() == f"trained seed 1 for {steps} steps\n"
+    config["run"]["steps"] = 200_000
+    study.write_text(yaml.safe_dump(config))
+    snakemake(repo, study, "-j1", "--keep-going", "tables", ok=False)
+    attempts = (run / "train.log").read_text().split("== ")[1:]
+    assert len(attempts) == 3 and all(": snakemake job, log " in a for a in attempts)
+    assert attempts[0].endswith(f"trained seed 1 for {smoke['run']['steps']} steps\n")
+    assert attempts[1].endswith(f"trained seed 1 for {steps} steps\n")
+    assert attempts[2].endswith("throwaway: refusing 200000 steps\n")
+    assert (run / "done").exists()                   # update(): restored after the failure
 
 
 def _dry_run(args, env):

@@ -65,7 +65,9 @@ def run_yaml_text(wildcards, method=None) -> str:
 def train_shell(command: str) -> str:
     """The shell command of a training rule (train, baseline_*): write the run's settings
     (`params.run_yaml`) to <out>/run.yaml atomically (a temp file, then a rename), then run
-    `command --config <out>/run.yaml --threads T --out <out>` with its output in the log.
+    `command --config <out>/run.yaml --threads T --out <out>` with its output in the log,
+    and appended to <out>/train.log as well, under a line with the time: Snakemake deletes
+    a job's log when it reruns it, and the run folder keeps what every attempt printed.
     The rule needs params `run_yaml` and `out`, and declares its `done` as
     `update(...)`: Snakemake deletes a job's other outputs before running it, so a finished
     run rerun for changed settings would lose its `done` and the training command would
@@ -76,6 +78,8 @@ def train_shell(command: str) -> str:
     return (
         "mkdir -p {params.out:q} && printf '%s' {params.run_yaml:q} > {params.out:q}/run.yaml.tmp"
         " && mv -f {params.out:q}/run.yaml.tmp {params.out:q}/run.yaml"
+        " && printf '== %s: snakemake job, log %s\\n' \"$(date -Is)\" {log:q} >> {params.out:q}/train.log"
         " && OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} " + command +
-        " --config {params.out:q}/run.yaml --threads {threads} --out {params.out:q} > {log:q} 2>&1"
+        " --config {params.out:q}/run.yaml --threads {threads} --out {params.out:q} 2>&1"
+        " | tee -a {params.out:q}/train.log > {log:q}"     # Snakemake's bash: set -o pipefail
     )
