@@ -38,8 +38,10 @@ def test_tables_figures_and_report_from_finished_runs(tmp_path):
     methods = ["dreamer", "sd-gt"]
     tasks = ["dmc/cartpole-swingup", "dmc/reacher-easy"]
     study = tmp_path / "study.yaml"
+    quick_run = yaml.safe_load((REPO / "configs/study/quick.yaml").read_text())["run"]
     study.write_text(yaml.safe_dump({
         "profile": "quick", "seeds": [0, 1],
+        "run": {**quick_run, "steps": 19000},          # the logs' budget (tests/data/make_runs.py)
         "experiments": {"dmc": {"tasks": tasks, "methods": methods}},
         "tables": {"final": {"title": "From hand-made logs", "experiments": ["dmc"], "reference": True}},
         "figures": {"curves": {"kind": "curves", "experiments": ["dmc"]},
