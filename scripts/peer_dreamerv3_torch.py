@@ -30,7 +30,7 @@ How the peer counts (file:line at commit 6ef8646):
   is in frames, the unit of our eval.jsonl, and needs no conversion.
 - `prefill` is NOT divided: it is policy steps (dreamer.py:252, count_steps at 136-137
   counts policy steps; logger.step += prefill * action_repeat at 281). We pass
-  ceil(our prefill frames / action_repeat), as our loop does (sd/agent/train.py).
+  ceil(our prefill frames / action_repeat), as our loop does (sd/agent/run.py: UpdateSchedule).
 - Train ratio: one update every batch_size*batch_length/train_ratio policy steps
   (dreamer.py:34-35 with tools.Every, tools.py:842-855; steps counted at dreamer.py:82):
   updates per decision = train_ratio/(B*T), the same definition as ours, passed unchanged.

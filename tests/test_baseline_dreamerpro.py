@@ -19,7 +19,7 @@ import torch.nn.functional as F
 
 from sd.agent.agent import Agent, to_torch
 from sd.agent.config import make_config
-from sd.agent.train import KILL_AT_STEP_ENV
+from sd.agent.run import KILL_AT_STEP_ENV
 from sd.errors import UserError
 from sd.methods import load_method
 from tests.helpers import TINY_RUN, rows

@@ -20,7 +20,7 @@ from sd.agent.baseline import main as baseline_main
 from sd.agent.baseline import resolve_hyper
 from sd.agent.config import make_config
 from sd.agent.maths import categorical_kl, unimix_logits
-from sd.agent.train import KILL_AT_STEP_ENV
+from sd.agent.run import KILL_AT_STEP_ENV
 from sd.errors import UserError
 from tests.helpers import TINY_RUN, rows, square_dataset
 

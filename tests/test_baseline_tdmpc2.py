@@ -18,7 +18,7 @@ import torch.nn.functional as F
 import yaml
 
 from sd.agent.replay import Replay
-from sd.agent.train import KILL_AT_STEP_ENV
+from sd.agent.run import KILL_AT_STEP_ENV
 from tests.helpers import rows
 
 FOLDER = Path(__file__).resolve().parent.parent / "baselines" / "tdmpc2"
@@ -352,7 +352,7 @@ def test_bad_hyperparameters_are_one_line_errors(tmp_path, capsys, override, mat
 
 def _kill9_run(argv, out, kill_at, timeout):
     """The script in a subprocess that SIGKILLs itself when the checkpoint due at env step
-    `kill_at` would be written (sd.agent.train's test hook): a known point, no race."""
+    `kill_at` would be written (sd.agent.run's test hook): a known point, no race."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", KILL_AT_STEP_ENV: str(kill_at)}
     proc = subprocess.run([sys.executable, str(FOLDER / "train.py"), *argv], stdout=subprocess.DEVNULL,
                           stderr=subprocess.PIPE, env=env, timeout=timeout)

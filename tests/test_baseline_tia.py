@@ -20,7 +20,7 @@ from sd.agent.agent import to_torch
 from sd.agent.baseline import baseline_spec
 from sd.agent.config import make_config
 from sd.agent.replay import Replay
-from sd.agent.train import KILL_AT_STEP_ENV
+from sd.agent.run import KILL_AT_STEP_ENV
 from tests.helpers import TINY_RUN
 
 REPO = Path(__file__).resolve().parent.parent

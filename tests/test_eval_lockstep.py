@@ -146,7 +146,7 @@ def test_evaluation_time_is_not_training_time_on_the_progress_bar():
 
     from tqdm import tqdm
 
-    from sd.agent.train import _eval_progress
+    from sd.agent.run import _eval_progress
 
     cfg = make_config(size="tiny", eval_episodes=3)
     stream = io.StringIO()

@@ -55,7 +55,7 @@ def test_deterministic_cpu_runs_without_importing_the_compiler():
     # torch.use_deterministic_algorithms imports torch._inductor (2-4 s per training process)
     # for a flag only torch.compile reads; setup_torch sets the same switch without it
     probe = ("import json, sys, torch; from sd.agent.config import make_config; "
-             "from sd.agent.train import setup_torch; setup_torch(make_config(size='tiny')); "
+             "from sd.agent.run import setup_torch; setup_torch(make_config(size='tiny')); "
              "on = torch.are_deterministic_algorithms_enabled(); "
              "print(json.dumps([on, torch.is_deterministic_algorithms_warn_only_enabled(), "
              "'torch._inductor' in sys.modules]))")

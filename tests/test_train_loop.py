@@ -13,7 +13,8 @@ import pytest
 import torch
 import yaml
 
-from sd.agent.train import CKPT_VERSION, KILL_AT_STEP_ENV
+from sd.agent.checkpoint import CKPT_VERSION
+from sd.agent.run import KILL_AT_STEP_ENV
 from sd.cli import main
 from tests.helpers import rows
 
@@ -203,7 +204,7 @@ def test_a_refitted_mask_model_makes_its_runs_another_config(tmp_path):
 def test_global_rng_state_round_trips_through_a_safe_checkpoint(tmp_path):
     import random
 
-    from sd.agent.train import global_rng_state, set_global_rng_state
+    from sd.agent.checkpoint import global_rng_state, set_global_rng_state
     state = global_rng_state()
     torch.save(state, tmp_path / "rng.pt")
     want = (torch.rand(3), np.random.random(3), random.random())

@@ -1,7 +1,7 @@
-"""TD-MPC2's training run on the suite's loop (sd.agent.train.run_loop and its Run: envs,
-the distracted train split for training and the test split for evaluation, episode
-seeding, lockstep evaluation, replay storage, run folder, logs, checkpoints and resume
-after kill -9, progress bars, config checks). What is TD-MPC2's own is what a Run
+"""TD-MPC2's training run on the suite's loop (sd.agent.train.run_loop and
+sd.agent.run.Run: envs, the distracted train split for training and the test split for
+evaluation, episode seeding, lockstep evaluation, replay storage, run folder, logs,
+checkpoints and resume after kill -9, progress bars, config checks). What is TD-MPC2's own is what a Run
 subclass says: how the agent is built, how it acts (MPPI or the policy prior, timed), how
 batches are drawn (sub-trajectories of stacked frames) and the update schedule.
 
@@ -16,7 +16,8 @@ import time
 from pathlib import Path
 
 from sd.agent.config import RunConfig
-from sd.agent.train import Run, finished_run, run_loop
+from sd.agent.run import Run
+from sd.agent.train import finished_run, run_loop
 from sd.methods import MethodSpec
 
 import tdmpc2 as T

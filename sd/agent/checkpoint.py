@@ -1,7 +1,7 @@
 """The resume checkpoint's format: tensors and plain data only, read back with
 `torch.load(weights_only=True)` so that a file planted in a shared results folder cannot run
 code, plus the process-wide random generators as such data. What goes into a checkpoint is
-decided by the training loop (sd.agent.train.Run.save_checkpoint)."""
+decided by the training loop (sd.agent.run.Run.save_checkpoint)."""
 from __future__ import annotations
 
 import pickle

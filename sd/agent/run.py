@@ -1,0 +1,444 @@
+"""A training run between loop steps (sd.agent.train.run_loop drives it): the models,
+replay, envs, logs, counters and clocks, built fresh or restored from the run's checkpoint,
+and what the loop does at its checkpoints in time (evaluate, log, save, start an episode).
+
+Run folder (the pipeline's contract): config.yaml, provenance.json, metrics.jsonl,
+eval.jsonl (+ .csv copies at the end), tb/, qual/, ckpt/ (latest.pt, replay/ chunks,
+final.pt), and `done` (JSON summary) written last.
+
+Exact resume: checkpoints are taken only at episode ends (after any evaluation due
+there) and hold models, optimisers, replay counters + partial chunk, all RNG states, the
+metric averager, counters and the byte length of each log file. A rerun truncates the
+logs to those lengths and continues; since every episode is reset from a seed derived
+from its index, the resumed run produces the same rows as an uninterrupted one.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import shutil
+import signal
+import time
+from dataclasses import dataclass, asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from sd.agent.agent import Agent, to_torch
+from sd.agent.checkpoint import CKPT_VERSION, global_rng_state, load_checkpoint, set_global_rng_state
+from sd.agent.config import RESUMABLE_CHANGES, RunConfig, config_differences, default_threads, flatten, to_dict
+from sd.agent.driver import Driver, episode_seed, evaluate, make_env
+from sd.agent.replay import Replay
+from sd.agent.runlog import Averager, RunLog, provenance
+from sd.atomic import atomic_write, atomic_write_text
+from sd.errors import UserError, unknown
+from sd.methods import MethodSpec, load_method
+from sd.viz import grid, save_png
+
+# Test hook: a run whose environment sets this kills itself (SIGKILL, as `kill -9` would)
+# when the checkpoint due at or after this env step would be written, so a kill/resume test
+# stops the run at a known point instead of racing it.
+KILL_AT_STEP_ENV = "SD_TEST_KILL_AT_STEP"
+# test envs evaluated in lockstep when RunConfig.eval_envs is 0 (BENCHMARKS.md)
+DEFAULT_EVAL_ENVS = 5
+
+
+@dataclass
+class Counters:
+    step: int = 0            # env steps (frames)
+    decisions: int = 0       # agent steps
+    updates: int = 0
+    episodes: int = 0        # train episodes started
+    evals: int = 0
+    next_eval: int = 0
+    next_log: int = 0
+    next_ckpt: int = 0
+    last_eval_step: int = -1
+    last_log_step: int = -1
+    wall: float = 0.0        # seconds of training before this process started
+
+
+def default_obs_hook_factory(cfg: RunConfig, spec: MethodSpec):
+    """Methods with mask_source=model get `mask_fm` from sd.masks at collection time."""
+    if not spec.needs_mask_fm:
+        return None
+    from sd.masks import load_mask_source, make_obs_hook
+
+    return make_obs_hook(load_mask_source(spec.mask_model, model_dir=cfg.mask_model, seed=cfg.seed))
+
+
+def replay_keys(spec: MethodSpec, obs: dict) -> list[str]:
+    """Observation keys the method's updates read (others are not stored)."""
+    keys = ["image"]
+    if spec.mask_source != "none" and "mask" in obs:
+        keys.append("mask")
+    if spec.needs_mask_fm:
+        keys.append("mask_fm")
+    return keys
+
+
+def _transition(obs, keys, action, reward, first, last, terminal) -> dict:
+    step = {k: obs[k] for k in keys}
+    step.update(action=action, reward=np.float32(reward), is_first=first, is_last=last,
+                is_terminal=terminal)
+    return step
+
+
+@torch.no_grad()
+def dump_qualitative(agent: Agent, replay: Replay, path: Path, step: int, frames: int = 8) -> None:
+    """PNG rows (observation, GT mask, mask_FM, mask-head output, RGB target, RGB
+    prediction) for the latest replayed frames: the paper's qualitative figure, per eval."""
+    batch = to_torch(replay.latest(32), agent.device)
+    gen = torch.Generator(agent.device).manual_seed(step)   # not the training generator
+    _, ctx, _ = agent.wm.loss(batch, gen)
+    rgb = ctx["rgb"].float() if ctx["rgb"] is not None else None
+    rows, labels = agent.wm.objective.qualitative_rows(ctx["feat"], rgb, batch, frames)
+    save_png(grid(rows, labels, scale=2), path)
+
+
+def setup_torch(cfg: RunConfig) -> int:
+    threads = cfg.threads or default_threads()
+    torch.set_num_threads(threads)
+    if cfg.device == "cpu" and cfg.agent.compile:
+        torch.use_deterministic_algorithms(True)         # also sets inductor's flag
+    elif cfg.device == "cpu":
+        # The same switch without torch.use_deterministic_algorithms' import of
+        # torch._inductor (2-4 s per process) for a flag only torch.compile reads.
+        torch._C._set_deterministic_algorithms(True, warn_only=False)
+    elif not torch.cuda.is_available():
+        raise UserError("--device cuda requested but no CUDA device is available; valid: cpu")
+    torch.manual_seed(cfg.seed)
+    return threads
+
+
+@dataclass
+class Every:
+    """A clock: fires once when `step` reaches `next`, then moves `next` past `step` by
+    whole periods (a slow stretch never fires it twice). `next` is checkpointed."""
+    period: int
+    next: int = 0
+
+    def __call__(self, step: int) -> bool:
+        if step < self.next:
+            return False
+        self.next += self.period * ((step - self.next) // self.period + 1)
+        return True
+
+
+@dataclass
+class UpdateSchedule:
+    """DreamerV3's train ratio: once `start` agent steps of prefill are in, `ratio` replayed
+    steps per agent step, i.e. ratio / batch_steps updates per decision (batch_steps = B x T)."""
+    ratio: float
+    batch_steps: int
+    start: int
+
+    def due(self, decisions: int, done: int) -> int:
+        """Updates owed after `decisions` agent steps when `done` have been made."""
+        return max(0, int((decisions - self.start) * self.ratio / self.batch_steps) - done)
+
+
+@dataclass
+class Episode:
+    """The training episode in progress."""
+    obs: dict
+    state: tuple                 # the agent's recurrent state (h, z, previous action)
+    first: bool = True           # the next transition opens the episode (replay is_first)
+    acted: bool = False          # the agent has acted in it (its first act resets the state)
+    reward: float = 0.0          # reward of the last step, stored with the next transition
+
+
+
+class Run:
+    """Everything a training run holds between loop steps, built fresh or restored from its
+    checkpoint: models, replay, drivers, logs, counters and clocks, and what the loop does
+    at its checkpoints in time (evaluate, write a metrics row, save, start an episode).
+
+    What is the DreamerV3 agent's (the rest is any agent's) sits in the methods under
+    "the agent" below: an agent with its own update rule (baselines/tdmpc2) subclasses Run
+    and overrides those. The agent needs act(obs, state, is_first), act_batch (for
+    evaluate), initial_state(), update(batch), full_state()/load_full_state(), state_dict()
+    and a `device`."""
+
+    # evaluation's acting mode, passed to agent.act_batch (None: the run's cfg.eval_policy)
+    eval_mode: str | None = None
+
+    def __init__(self, cfg: RunConfig, obs_hook_factory, spec: MethodSpec | None = None,
+                 agent_factory=Agent):
+        self.cfg, out = cfg, Path(cfg.out)
+        self.out, self.spec = out, spec or load_method(cfg.method)
+        import sd.envs
+        if cfg.task not in sd.envs.TASKS:
+            raise unknown("task", cfg.task, sd.envs.TASKS)
+        self.ckpt_dir = out / "ckpt"
+        self.ckpt_path = self.ckpt_dir / "latest.pt"
+        ckpt = load_checkpoint(self.ckpt_path) if self.ckpt_path.exists() else None
+        if ckpt is not None:
+            shown = config_changes(ckpt["config"], to_dict(cfg))
+            if shown:
+                raise UserError(f"checkpoint {self.ckpt_path} is from another config ({shown}); "
+                                f"use another --out or delete {out} to start over")
+            (out / "done").unlink(missing_ok=True)   # a finished run being extended is unfinished again
+        out.mkdir(parents=True, exist_ok=True)
+        self.threads = setup_torch(cfg)
+        if ckpt is None:
+            shutil.rmtree(self.ckpt_dir, ignore_errors=True)
+        self.obs_hook = obs_hook_factory(cfg, self.spec) if obs_hook_factory else None
+        self.driver = Driver(make_env(cfg, self.spec, "train", cfg.seed), self.obs_hook, cfg.episode_limit)
+        self.eval_drivers: list[Driver] = []           # made at the first evaluation
+        self.action_dim = int(self.driver.env.action_space.shape[0])
+        self.agent = self.build_agent(agent_factory)
+        self.replay = Replay(cfg.replay_capacity, cfg.replay_chunk, self.ckpt_dir / "replay", cfg.seed)
+        self.np_rng = np.random.default_rng(cfg.seed)  # prefill actions
+        self.averager, self.ep_stats, self.counters = Averager(), Averager(), Counters()
+        if ckpt is not None:
+            self._restore(ckpt)
+        else:
+            self.counters.next_log = cfg.log_every
+        c = self.counters
+        self.clocks = {"eval": Every(cfg.eval_every, c.next_eval), "log": Every(cfg.log_every, c.next_log),
+                       "ckpt": Every(cfg.ckpt_every, c.next_ckpt)}
+        self.keys = None                               # replay keys, from the first observation
+        self._write_config_and_provenance(resumed=ckpt is not None)
+        self.log = RunLog(out, ckpt["log_offsets"] if ckpt else None, purge_step=c.step if ckpt else None)
+        _drop_qualitative(out / "qual", after=c.step if ckpt else -1)   # as the logs are cut
+        self.start_time = time.time()
+        self.interval = {"time": time.time(), "step": c.step, "updates": c.updates}
+        self.bar = _progress(cfg, c.step)
+
+    def _restore(self, ckpt: dict) -> None:
+        self.agent.load_full_state(ckpt["agent"])
+        try:
+            self.replay.load_state_dict(ckpt["replay"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise UserError(f"corrupt replay in {self.ckpt_dir / 'replay'} ({exc}); "
+                            f"delete {self.out} to start the run over") from None
+        self.np_rng.bit_generator.state = ckpt["np_rng"]
+        self.averager.load_state_dict(ckpt["averager"])
+        self.ep_stats.load_state_dict(ckpt["ep_stats"])
+        self.counters = Counters(**ckpt["counters"])
+        # a random mask source (corrupt-drop*, flicker*) draws on from where it was
+        hook_state, hook = ckpt.get("obs_hook"), self.obs_hook
+        if hook_state is not None or hasattr(hook, "load_state_dict"):
+            if hook_state is None or not hasattr(hook, "load_state_dict"):
+                raise UserError(f"checkpoint {self.ckpt_path} does not match this run's mask source; "
+                                f"delete {self.out} to start the run over")
+            hook.load_state_dict(hook_state)
+        set_global_rng_state(ckpt["global_rng"])
+
+    # --- the agent (DreamerV3's; a Run subclass may change these) -----------------------
+    def build_agent(self, agent_factory):
+        cfg = self.cfg
+        return agent_factory(cfg.agent, self.spec, self.action_dim, cfg.device, cfg.seed)
+
+    def derived(self) -> dict:
+        """Values derived from the config, recorded under `derived:` in config.yaml."""
+        cfg, a = self.cfg, self.cfg.agent
+        return {"discount": a.discount, "action_dim": self.action_dim,
+                "updates_per_env_step": cfg.train_ratio / (a.batch_size * a.batch_length) / cfg.action_repeat,
+                "torch_threads": self.threads}
+
+    def act(self, episode: "Episode"):
+        """The training policy's action for the episode's observation -> (action, state)."""
+        return self.agent.act(episode.obs, episode.state, not episode.acted)
+
+    def updates_due(self) -> int:
+        """Updates to make now (DreamerV3's train ratio, once the prefill is in)."""
+        cfg, c, a = self.cfg, self.counters, self.cfg.agent
+        if c.step < cfg.prefill or len(self.replay) < a.batch_length:
+            return 0
+        return self.schedule.due(c.decisions, c.updates)
+
+    @functools.cached_property
+    def schedule(self) -> UpdateSchedule:
+        cfg, a = self.cfg, self.cfg.agent
+        return UpdateSchedule(cfg.train_ratio, a.batch_size * a.batch_length,
+                              math.ceil(cfg.prefill / cfg.action_repeat))
+
+    def update(self) -> dict:
+        a = self.cfg.agent
+        return self.agent.update(self.replay.sample(a.batch_size, a.batch_length))
+
+    def after_evaluation(self) -> None:
+        """A qualitative PNG (the paper's rows) from the latest replay."""
+        if len(self.replay) >= 2:
+            dump_qualitative(self.agent, self.replay, self.out / "qual" / f"step{self.counters.step:08d}.png",
+                             self.counters.step)
+
+    # --- the run folder -------------------------------------------------------------------
+    def _write_config_and_provenance(self, resumed: bool) -> None:
+        cfg = self.cfg
+        resolved = {**to_dict(cfg), "method_spec": self.spec.to_dict(), "env": self.driver.env.spec_info,
+                    "derived": self.derived()}
+        atomic_write_text(self.out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+        prov = provenance(cfg.device, self.threads)
+        path = self.out / "provenance.json"
+        if resumed and path.exists():
+            first = json.loads(path.read_text())
+            prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "from_step": self.counters.step}]}
+        atomic_write_text(path, json.dumps(prov, indent=1))
+
+    # --- what the loop calls ------------------------------------------------------------
+    def start_episode(self) -> Episode:
+        c = self.counters
+        obs = self.driver.reset(episode_seed(self.cfg.seed, "train", c.episodes))
+        self.keys = self.keys or replay_keys(self.spec, obs)
+        c.episodes += 1
+        return Episode(obs, self.agent.initial_state())
+
+    def transition(self, obs, action, reward, first=False, last=False, terminal=False) -> dict:
+        return _transition(obs, self.keys, action, reward, first, last, terminal)
+
+    def progress(self, steps: int) -> None:
+        if self.bar is not None:
+            self.bar.update(steps)
+
+    def evaluate(self) -> None:
+        """cfg.eval_episodes episodes on test-split envs, cfg.eval_envs of them in lockstep
+        (one batched policy call per step); each episode's result is the same for any number
+        of envs (driver.evaluate). Then a qualitative PNG from the latest replay."""
+        cfg, c = self.cfg, self.counters
+        if not self.eval_drivers:
+            for _ in range(min(cfg.eval_envs or DEFAULT_EVAL_ENVS, cfg.eval_episodes)):
+                self.eval_drivers.append(Driver(make_env(cfg, self.spec, "test", cfg.seed + 10_000),
+                                                self.obs_hook, cfg.episode_limit, episode_hook_state=True))
+        seeds = [episode_seed(cfg.seed, "eval", c.evals, e) for e in range(cfg.eval_episodes)]
+        gen = torch.Generator(self.agent.device).manual_seed(episode_seed(cfg.seed, "eval", c.evals, 1_000_000))
+        with _eval_progress(cfg, c.step, self.bar) as progress:
+            result = evaluate(self.agent, self.eval_drivers, cfg.eval_episodes, seeds,
+                              self.eval_mode or cfg.eval_policy, gen, progress)
+        self.log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
+        self.after_evaluation()
+        c.evals += 1
+        c.last_eval_step = c.step
+
+    def write_log_row(self) -> None:
+        c, now = self.counters, time.time()
+        dt = max(now - self.interval["time"], 1e-9)
+        row = {"step": c.step, "updates": c.updates, "episodes": c.episodes, **self.averager.result(),
+               **{f"train/{k}": v for k, v in self.ep_stats.result().items()},
+               "fps": (c.step - self.interval["step"]) / dt,
+               "ups": (c.updates - self.interval["updates"]) / dt,
+               "time": c.wall + now - self.start_time}
+        self.log.write("metrics.jsonl", row, c.step)
+        c.last_log_step = c.step
+        self.interval.update(time=now, step=c.step, updates=c.updates)
+        if self.bar is not None:
+            self.bar.set_postfix(fps=f"{row['fps']:.1f}", ups=f"{row['ups']:.2f}", refresh=False)
+
+    def save_checkpoint(self) -> None:
+        c = self.counters
+        kill_at = os.environ.get(KILL_AT_STEP_ENV)
+        if kill_at and c.step >= int(kill_at):
+            os.kill(os.getpid(), signal.SIGKILL)          # test hook, see KILL_AT_STEP_ENV
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        c.next_eval, c.next_log, c.next_ckpt = (self.clocks[k].next for k in ("eval", "log", "ckpt"))
+        # Every random state that shapes the rest of the run: the agent's generators (in
+        # full_state), replay sampling, prefill actions, the mask source (e.g. a random
+        # corruption), the process-wide generators. Env episodes (simulator and video
+        # choice) are reseeded from their index at every reset, so they need none.
+        hook = self.obs_hook
+        state = {"version": CKPT_VERSION, "config": to_dict(self.cfg), "counters": asdict(c),
+                 "agent": self.agent.full_state(), "replay": self.replay.state_dict(),
+                 "np_rng": self.np_rng.bit_generator.state, "averager": self.averager.state_dict(),
+                 "ep_stats": self.ep_stats.state_dict(),
+                 "obs_hook": hook.state_dict() if hasattr(hook, "state_dict") else None,
+                 "global_rng": global_rng_state(),
+                 "log_offsets": self.log.offsets()}
+        state["counters"]["wall"] = c.wall + time.time() - self.start_time
+        atomic_write(self.ckpt_path, lambda f: torch.save(state, f), durable=True)
+
+    def finish(self) -> dict:
+        """final.pt (the models), the CSV copies, then `done` (the summary) last."""
+        cfg, c, out = self.cfg, self.counters, self.out
+        final = {"version": CKPT_VERSION, "config": to_dict(cfg), "modules": self.agent.state_dict()}
+        atomic_write(out / "ckpt" / "final.pt", lambda f: torch.save(final, f), durable=True)
+        self.log.export_csv()
+        evals = self.log.rows("eval.jsonl")
+        summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed, "steps": c.step,
+                   "updates": c.updates, "episodes": c.episodes, "evals": len(evals),
+                   "final_return_mean": evals[-1]["return_mean"] if evals else None,
+                   "wall_seconds": c.wall + time.time() - self.start_time}
+        atomic_write(out / "done", lambda f: f.write(json.dumps(summary, indent=1).encode()), durable=True)
+        # The replay and the resume checkpoint are only needed to resume or extend; the
+        # replay is the bulk of the folder (~12 KB a step). final.pt keeps the trained models.
+        if not cfg.keep_checkpoint:
+            shutil.rmtree(out / "ckpt" / "replay", ignore_errors=True)
+            (out / "ckpt" / "latest.pt").unlink(missing_ok=True)
+        return summary
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        self.log.close()
+        self.driver.env.close()
+        for d in self.eval_drivers:
+            d.env.close()
+
+
+def _drop_qualitative(folder: Path, after: int) -> None:
+    """Remove the qualitative PNGs of evaluations after env step `after` (all of them for a
+    fresh run): a folder started over, or resumed from an earlier checkpoint, shows only
+    pictures of the run it holds."""
+    for png in folder.glob("step*.png"):
+        if png.stem[4:].isdigit() and int(png.stem[4:]) > after:
+            png.unlink()
+
+
+def _progress(cfg: RunConfig, initial: int):
+    if not cfg.progress:
+        return None
+    import sys
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    return tqdm(total=cfg.steps, initial=initial, unit="step", dynamic_ncols=True,
+                mininterval=1.0 if tty else 60.0, desc=f"{cfg.method} {cfg.task} s{cfg.seed}")
+
+
+class _eval_progress:
+    """While an evaluation runs: a second bar (episodes done / total, returns so far) under
+    the training bar; afterwards the training bar's clock skips the evaluation, so its rate
+    and ETA count training steps only."""
+
+    def __init__(self, cfg: RunConfig, step: int, train_bar):
+        self.cfg, self.step, self.train_bar, self.bar = cfg, step, train_bar, None
+
+    def __enter__(self):
+        self.t0 = time.time()
+        if self.cfg.progress:
+            import sys
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.cfg.eval_episodes, unit="episode", leave=False,
+                            position=1 if self.train_bar is not None else 0, dynamic_ncols=True,
+                            mininterval=1.0 if sys.stderr.isatty() else 60.0,
+                            desc=f"eval at step {self.step:,}")
+        return self.update
+
+    def update(self, returns: list[float]) -> None:
+        if self.bar is not None:
+            self.bar.update(len(returns) - self.bar.n)
+            self.bar.set_postfix(mean=f"{sum(returns) / len(returns):.1f}",
+                                 last=f"{returns[-1]:.1f}", refresh=False)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        if self.train_bar is not None:    # move its clock past the evaluation
+            spent = time.time() - self.t0
+            self.train_bar.start_t += spent
+            self.train_bar.last_print_t += spent
+        return False
+
+
+
+def config_changes(old: dict, new: dict, ignore=RESUMABLE_CHANGES) -> str:
+    """'key: old -> new; ...' for the (first 8) differing keys; '' when none differ."""
+    diffs = config_differences(old, new, ignore=ignore)
+    a, b = flatten(old), flatten(new)
+    return "; ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in diffs[:8])
