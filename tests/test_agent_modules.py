@@ -302,8 +302,14 @@ def test_replay_capacity_and_persistence(tmp_path):
         replay.add(_step(i))
     assert len(replay) == 40 and replay.start == 60
     assert replay.sample(64, 5)["reward"].min() >= 60
-    assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["000003.npz", "000004.npz", "000005.npz"]
+    # evicted chunks leave memory, their files stay for the last checkpoint's resume ...
+    assert set(replay.chunks) == {3, 4, 5, 6} and len(list(tmp_path.glob("*.npz"))) == 6
+    early = Replay(capacity=40, chunk=16, directory=tmp_path, seed=0)
+    early.load_state_dict({**replay.state_dict(), "count": 64, "partial": {}}, prune=False)
+    assert early.start == 24 and early.gather(np.arange(24, 64))["reward"].tolist() == list(range(24, 64))
     state = replay.state_dict()
+    replay.release(state)                                       # ... until a newer one is written
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["000003.npz", "000004.npz", "000005.npz"]
     expected = replay.sample(4, 8)
     restored = Replay(capacity=40, chunk=16, directory=tmp_path, seed=123)
     restored.load_state_dict(state)

@@ -9,7 +9,9 @@ as in DreamerV3's replay.
 
 Persistence: each full chunk is written once, atomically, to `directory/NNNNNN.npz`;
 `state_dict()` holds the counters, the RNG and the partial last chunk, so a checkpoint is
-small and a resume reloads exactly the transitions the checkpoint had.
+small and a resume reloads exactly the transitions the checkpoint had. A chunk that leaves
+the window leaves memory at once, but its file stays until a checkpoint that no longer
+needs it is written (`release`): a run killed in between resumes from its last checkpoint.
 """
 from __future__ import annotations
 
@@ -53,11 +55,25 @@ class Replay:
                      durable=True)
 
     def _evict(self) -> None:
-        oldest_kept = (self.count - self.capacity) // self.chunk  # chunks fully out of window
+        """Drop chunks that are fully out of the window from memory (files: `release`)."""
+        oldest_kept = (self.count - self.capacity) // self.chunk
         for index in [i for i in self.chunks if i < oldest_kept]:
             del self.chunks[index]
-            if self.directory:
-                (self.directory / f"{index:06d}.npz").unlink(missing_ok=True)
+
+    def _first_needed(self, count: int) -> int:
+        """The oldest chunk a state with `count` transitions loads."""
+        return max(0, (count - self.capacity) // self.chunk)
+
+    def release(self, state: dict) -> None:
+        """Once `state` (a state_dict) is safely in a checkpoint: delete the chunk files
+        older than any it needs (evicted since an earlier checkpoint)."""
+        if not self.directory:
+            return
+        first = self._first_needed(state["count"])
+        for path in self.directory.glob("*.npz"):
+            stem = path.name.split(".")[0]
+            if stem.isdigit() and int(stem) < first:
+                path.unlink(missing_ok=True)
 
     # --- sampling -------------------------------------------------------------------------
     @property
@@ -126,7 +142,7 @@ class Replay:
         self.count = state["count"]
         self.rng.bit_generator.state = state["rng"]
         full = self.count // self.chunk
-        first = max(0, (self.count - self.capacity) // self.chunk)
+        first = self._first_needed(self.count)
         for index in range(first, full):
             path = self.directory / f"{index:06d}.npz"
             with np.load(path, allow_pickle=False) as data:

@@ -351,6 +351,7 @@ class Run:
                  "log_offsets": self.log.offsets()}
         state["counters"]["wall"] = c.wall + time.time() - self.start_time
         atomic_write(self.ckpt_path, lambda f: torch.save(state, f), durable=True)
+        self.replay.release(state["replay"])     # chunk files no checkpoint needs any more
 
     def finish(self) -> dict:
         """final.pt (the models), the CSV copies, then `done` (the summary) last."""
