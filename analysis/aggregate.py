@@ -11,9 +11,12 @@ mask/*, fps, ...). This module reads them into three tidy tables, each with the 
     metrics   one row per (run, metrics row)             step, and every numeric metric column
 
 A resumed run can log an evaluation step twice (evaluations after its last checkpoint
-are redone); the last row of a step wins. A record with `steps` (the study's budget) reads
-no row past it: a folder copied from a longer study, or a finished run extended later,
-holds evaluations the study did not ask for, and "final" must mean final at the budget.
+are redone); the last row of a step wins. A record with `steps` (the study's budget) and
+`eval_every` reads no row from `steps + eval_every` on: a folder copied from a longer
+study, or a finished run extended later, holds evaluations the study did not ask for, and
+"final" must mean final at the budget. The budget's own evaluation is kept even when it
+falls a little past `steps`: the peer's loop (scripts/peer_dreamerv3_torch.py) evaluates
+at prefill + k * eval_every and stops at the first evaluation at or past the budget.
 """
 from __future__ import annotations
 
@@ -67,10 +70,12 @@ def _last_per_step(rows: list[dict]) -> list[dict]:
     return [by_step[s] for s in sorted(by_step)]
 
 
-def _within_budget(rows: list[dict], steps: int | None, path=None) -> list[dict]:
+def _within_budget(rows: list[dict], record: dict, path=None) -> list[dict]:
+    steps, every = record.get("steps"), record.get("eval_every")
     if steps is None:
         return rows
-    kept = [row for row in rows if int(row["step"]) <= steps]
+    end = steps + (every or 1)                     # the first step past the budget's evaluation
+    kept = [row for row in rows if int(row["step"]) < end]
     if path is not None and len(kept) < len(rows):
         print(f"{path}: {len(rows) - len(kept)} evaluation(s) after the budget of {steps:,} "
               f"steps left out (up to step {int(rows[-1]['step']):,})")
@@ -78,14 +83,14 @@ def _within_budget(rows: list[dict], steps: int | None, path=None) -> list[dict]
 
 
 def load_run(record: dict) -> Tidy:
-    """record: {task, method, seed, dir[, steps]} (as Study.Run.record() gives); rows
-    past `steps` are left out, with a line on stdout (the rule's log) saying so."""
+    """record: {task, method, seed, dir[, steps, eval_every]} (as Study.Run.record()
+    gives); rows past the budget are left out, with a line on stdout (the rule's log)."""
     run = Path(record["dir"])
     ids = {k: record[k] for k in ID_COLUMNS}
     eval_path = run / EVAL_FILE
     if not eval_path.is_file():
         raise RunLogError(f"{eval_path}: missing (every run must write its evaluations there)")
-    eval_rows = _within_budget(_last_per_step(read_jsonl(eval_path)), record.get("steps"), eval_path)
+    eval_rows = _within_budget(_last_per_step(read_jsonl(eval_path)), record, eval_path)
     evals, episodes = [], []
     for row in eval_rows:
         returns = row.get("returns") or []
@@ -102,7 +107,7 @@ def load_run(record: dict) -> Tidy:
     metrics = []
     metrics_path = run / METRICS_FILE
     if metrics_path.is_file():   # baselines may log no training metrics
-        for row in _within_budget(_last_per_step(read_jsonl(metrics_path)), record.get("steps")):
+        for row in _within_budget(_last_per_step(read_jsonl(metrics_path)), record):
             metrics.append({**ids, **{k: v for k, v in row.items()
                                       if isinstance(v, (int, float)) and not isinstance(v, bool)}})
     return Tidy(_frame(evals, EVAL_COLUMNS), _frame(episodes, EPISODE_COLUMNS),

@@ -69,10 +69,10 @@ class Run:
                                     self.mask_seed, self.results)
 
     def record(self) -> dict:
-        """Plain dict for Snakemake params / analysis scripts; `steps` is the study's budget
-        for the run (the analysis reads no evaluation past it)."""
+        """Plain dict for Snakemake params / analysis scripts; `steps` and `eval_every`
+        bound what the analysis reads of the run (analysis.aggregate: the study's budget)."""
         return {"task": self.task, "method": self.method, "seed": self.seed, "dir": self.dir,
-                "steps": self.settings.get("steps")}
+                "steps": self.settings.get("steps"), "eval_every": self.settings.get("eval_every")}
 
 
 @dataclass

@@ -108,7 +108,11 @@ def test_a_run_is_read_up_to_its_study_budget(tmp_path, capsys):
     (tmp_path / "metrics.jsonl").write_text("".join(f'{{"step": {s}, "loss/image": 1.0}}\n' for s in (100, 200, 300)))
     record = {"task": "dmc/cheetah-run", "method": "dreamer", "seed": 0, "dir": str(tmp_path)}
     assert load_run(record).evals["step"].tolist() == [0, 100, 200, 300]
-    data = load_run({**record, "steps": 200})
+    data = load_run({**record, "steps": 200, "eval_every": 100})
     assert data.evals["step"].tolist() == [0, 100, 200] and data.episodes["step"].max() == 200
     assert data.metrics["step"].tolist() == [100, 200]
     assert "1 evaluation(s) after the budget of 200 steps left out (up to step 300)" in capsys.readouterr().out
+    # an evaluation a little past the budget is the budget's own (the peer's loop evaluates at
+    # prefill + k * eval_every and stops at the first one at or past the budget)
+    assert load_run({**record, "steps": 250, "eval_every": 100}).evals["step"].tolist() == [0, 100, 200, 300]
+    assert load_run({**record, "steps": 190, "eval_every": 100}).evals["step"].tolist() == [0, 100, 200]

@@ -10,11 +10,10 @@
 # Budget: the learn-check profile's first budget (size cpu, batch 16 x 32, train ratio 64,
 # 80k env steps, eval every 8k x 10 episodes), at which Dreamer* leaves the random level
 # (RESULTS.md) -- learn-check itself has moved on to 160k. Its Dreamer* runs have the same
-# settings: copy an 80k learn-check run folder into this profile's runs/ to skip them (a
+# settings: copy (`cp -a`) a learn-check run folder into this profile's runs/ to skip them (a
 # longer run's evaluations up to 80k are the same numbers: the evaluations fall at the same
-# steps and nothing before them depends on the step budget; copy its eval.jsonl rows up to
-# 80k only, and do not link: the tables read every evaluation a folder holds, so a linked
-# run that is extended later would bring its later ones). Per run on one core
+# steps and nothing before them depends on the step budget; the analysis reads a run only up
+# to the study's budget). Per run on one core
 # of the 2-core machine ~2.5-3 h when the machine is quiet (BENCHMARKS.md; TD-MPC2 ~4 h),
 # two at a time. The paper: size S, train ratio 512, batch 16 x 64, 1M env steps, after
 # which Dreamer "fails across all tasks" (its DMC comparison with Dreamer; the curves'

@@ -76,10 +76,11 @@ def train_shell(command: str) -> str:
     in one line, whereupon Snakemake restores `done`). A `shell:` rule, not `run:`:
     Snakemake starts a second Snakemake process for every `run:` job (~4 s each)."""
     return (
+        "set -o pipefail; "   # the command's status, not tee's (whatever shell.prefix says)
         "mkdir -p {params.out:q} && printf '%s' {params.run_yaml:q} > {params.out:q}/run.yaml.tmp"
         " && mv -f {params.out:q}/run.yaml.tmp {params.out:q}/run.yaml"
         " && printf '== %s: snakemake job, log %s\\n' \"$(date -Is)\" {log:q} >> {params.out:q}/train.log"
         " && OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} " + command +
         " --config {params.out:q}/run.yaml --threads {threads} --out {params.out:q} 2>&1"
-        " | tee -a {params.out:q}/train.log > {log:q}"     # Snakemake's bash: set -o pipefail
+        " | tee -a {params.out:q}/train.log > {log:q}"
     )
