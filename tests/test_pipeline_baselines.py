@@ -112,6 +112,10 @@ def test_throwaway_baseline_reaches_the_table(workflow_copy):
     # seeds 0 and 1 return 42 and 43: mean 42.5, SEM 0.5
     assert "| Cartpole Swingup | **42.5 ± 0.5** |" in md
     assert "throwaway" in md.splitlines()[2]
+    smoke = yaml.safe_load((repo / "configs/study/smoke.yaml").read_text())
+    run = work / "results/smoke/runs/dmc-cartpole-swingup/throwaway/seed1"
+    log = work / "results/smoke/logs/train/dmc-cartpole-swingup/throwaway/seed1.log"
+    assert log.read_text() == f"trained seed 1 for {smoke['run']['steps']} steps\n"
     # an update of the suite that edits a rule's command does not rerun (start over) the
     # runs it finished (profiles/default: no `code` rerun trigger) ...
     rules = repo / "baselines/throwaway/rules.smk"
@@ -119,26 +123,18 @@ def test_throwaway_baseline_reaches_the_table(workflow_copy):
     assert "Nothing to be done" in snakemake(repo, study, "-n", "tables")[1]
     # ... while a changed budget (a param) does
     config = yaml.safe_load(study.read_text())
-    smoke = yaml.safe_load((repo / "configs/study/smoke.yaml").read_text())
-    steps = smoke["run"]["steps"] + 200
-    config["run"] = {**smoke["run"], "steps": steps}
+    config["run"] = {**smoke["run"], "steps": 200_000}
     study.write_text(yaml.safe_dump(config))
     _, text = snakemake(repo, study, "-n", "tables")
     assert text.count("rule baseline_throwaway:") == 2 and "Params have changed" in text
-    # train_shell: Snakemake's log holds the last attempt, the run folder's train.log every
-    # attempt under a dated line; a failing command fails the job (through the tee)
-    snakemake(repo, study, "-j2", "tables")
-    run = work / "results/smoke/runs/dmc-cartpole-swingup/throwaway/seed1"
-    log = work / "results/smoke/logs/train/dmc-cartpole-swingup/throwaway/seed1.log"
-    assert log.read_text() == f"trained seed 1 for {steps} steps\n"
-    config["run"]["steps"] = 200_000
-    study.write_text(yaml.safe_dump(config))
+    # train_shell: the run folder's train.log keeps every attempt under a dated line, where
+    # Snakemake's log holds the last; a failing command fails the job (through the tee)
     snakemake(repo, study, "-j1", "--keep-going", "tables", ok=False)
     attempts = (run / "train.log").read_text().split("== ")[1:]
-    assert len(attempts) == 3 and all(": snakemake job, log " in a for a in attempts)
+    assert len(attempts) == 2 and all(": snakemake job, log " in a for a in attempts)
     assert attempts[0].endswith(f"trained seed 1 for {smoke['run']['steps']} steps\n")
-    assert attempts[1].endswith(f"trained seed 1 for {steps} steps\n")
-    assert attempts[2].endswith("throwaway: refusing 200000 steps\n")
+    assert attempts[1].endswith("throwaway: refusing 200000 steps\n")
+    assert log.read_text() == "throwaway: refusing 200000 steps\n"
     assert (run / "done").exists()                   # update(): restored after the failure
 
 
