@@ -70,10 +70,16 @@ class Replay:
         if not self.directory:
             return
         first = self._first_needed(state["count"])
+        for index, path in self._chunk_files():
+            if index < first:
+                path.unlink(missing_ok=True)
+
+    def _chunk_files(self):
+        """(index, path) of the chunk files in the directory."""
         for path in self.directory.glob("*.npz"):
             stem = path.name.split(".")[0]
-            if stem.isdigit() and int(stem) < first:
-                path.unlink(missing_ok=True)
+            if stem.isdigit():
+                yield int(stem), path
 
     # --- sampling -------------------------------------------------------------------------
     @property
@@ -155,7 +161,6 @@ class Replay:
                 arrays[k][:len(v)] = v
             self.chunks[full] = arrays
         if self.directory and prune:                              # stale files past the checkpoint
-            for path in self.directory.glob("*.npz"):
-                stem = path.name.split(".")[0]
-                if stem.isdigit() and not first <= int(stem) < full:
+            for index, path in self._chunk_files():
+                if not first <= index < full:
                     path.unlink(missing_ok=True)
