@@ -1,7 +1,9 @@
 """Curves of a study's runs while they are still running: the same figure code as the
 pipeline's `curves` figures (analysis.figures), drawn from every run folder that has an
 eval.jsonl, finished (`done`) or not. For long studies that span sessions: commit the
-picture and the small eval.jsonl copies, never checkpoints or replay.
+picture and the copies of each run's small files (--copy-evals: its evaluations, metrics
+rows and config), never checkpoints or replay. A run folder lives only as long as the
+machine it is on; the copies are what is left of a study when that machine is gone.
 
     python scripts/snapshot_curves.py --runs results/learn-check/runs --task dmc/cheetah-run \\
         --methods dreamer-star,random --reference dreamerv3 \\
@@ -23,6 +25,12 @@ from analysis import figures, paths  # noqa: E402
 from analysis.aggregate import load_runs  # noqa: E402
 
 
+# A run folder's files that are worth keeping when the folder is gone, all small (an 80k-step
+# run's metrics.jsonl is ~50 KB): what snapshot_curves and scripts/plot_run_diagnostics.py
+# read, and the config and provenance that say what the numbers are of.
+SMALL_FILES = ("eval.jsonl", "metrics.jsonl", "config.yaml", "provenance.json")
+
+
 def run_records(root: Path) -> list[dict]:
     """Every run folder under root (<task>/<method>/seed<k>/) with an eval.jsonl."""
     return [{"task": task, "method": method, "seed": seed, "dir": str(folder),
@@ -39,7 +47,8 @@ def main(argv=None) -> int:
     p.add_argument("--title", default=None)
     p.add_argument("--out", required=True, help="output stem (.png and .pdf are written)")
     p.add_argument("--copy-evals", type=Path, default=None,
-                   help="also copy each run's eval.jsonl under this folder (same layout)")
+                   help="also copy each run's small files (" + ", ".join(SMALL_FILES)
+                        + ") under this folder (same layout)")
     p.add_argument("--peer-check", default=None, metavar="OURS,PEER",
                    help="also write <out>-peer-check.md: OURS against PEER's seed range")
     p.add_argument("--budget", type=int, default=None,
@@ -79,7 +88,9 @@ def main(argv=None) -> int:
         for r in records:
             dst = args.copy_evals / Path(r["dir"]).relative_to(args.runs)
             dst.mkdir(parents=True, exist_ok=True)
-            shutil.copy(Path(r["dir"]) / "eval.jsonl", dst / "eval.jsonl")
+            for name in SMALL_FILES:
+                if (Path(r["dir"]) / name).exists():
+                    shutil.copy(Path(r["dir"]) / name, dst / name)
     return 0
 
 

@@ -1,5 +1,5 @@
 """scripts/snapshot_curves.py draws runs that have not finished (no `done`) and copies their
-eval.jsonl; nothing matching is a one-line error."""
+small files (eval.jsonl, metrics.jsonl); nothing matching is a one-line error."""
 import json
 import shutil
 import subprocess
@@ -29,6 +29,9 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     assert all(p.startswith("dmc-cartpole-swingup/") and ("/dreamer/" in p or "/sd-gt/" in p) for p in copied)
     rows = [json.loads(line) for line in (tmp_path / "copies" / copied[0]).read_text().splitlines()]
     assert rows and "return_mean" in rows[0]
+    metrics = tmp_path / "copies" / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "metrics.jsonl"
+    assert metrics.read_bytes() == (runs / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "metrics.jsonl").read_bytes()
+    assert not (metrics.parent / "done").exists()            # a copy is not a run folder
 
     # the peer check so far, dreamer against sd-gt's seed range, up to a budget: its table
     check = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
