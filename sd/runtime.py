@@ -42,3 +42,34 @@ def configure_process() -> dict:
                     "omp_policy_set_before_torch": not torch_loaded,
                     "malloc_tuned": malloc.tune()}
     return dict(_applied)
+
+
+# CPU flags (/proc/cpuinfo) with native bf16 matrix arithmetic. Without them oneDNN emulates
+# bf16: the `cpu`-preset update took 22.4 s in bf16 against 1.22 s in fp32 on an AVX2-only
+# AMD EPYC (Zen 3), where AMX made size S 1.6-2.2x faster in bf16 (BENCHMARKS.md).
+FAST_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> set[str]:
+    """The CPU's feature flags (empty where /proc/cpuinfo is not readable)."""
+    try:
+        with open(cpuinfo) as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.partition(":")[2].split())
+    except OSError:
+        pass
+    return set()
+
+
+def slow_bf16_warning(device: str, precision: str, flags: set[str] | None = None) -> str | None:
+    """One line to print when bf16 is asked for on a CPU without native bf16, else None.
+    (A CPU whose flags cannot be read gets no warning.)"""
+    if device != "cpu" or precision != "bf16":
+        return None
+    flags = cpu_flags() if flags is None else flags
+    if not flags or any(f in flags for f in FAST_BF16_FLAGS):
+        return None
+    return ("warning: --precision bf16 on a CPU without " + " or ".join(FAST_BF16_FLAGS)
+            + ": bf16 is emulated here and runs many times slower than fp32 "
+              "(~18x at size cpu on an AVX2-only CPU, BENCHMARKS.md); use fp32")

@@ -62,3 +62,40 @@ def test_deterministic_cpu_runs_without_importing_the_compiler():
     out = subprocess.run([sys.executable, "-c", probe], env=_clean_env(), capture_output=True,
                          text=True, timeout=300, check=True)
     assert json.loads(out.stdout.strip().splitlines()[-1]) == [True, False, False]
+
+
+def test_bf16_on_a_cpu_without_native_bf16_is_warned_about(tmp_path, monkeypatch, capsys):
+    from sd import runtime
+    from sd.agent.config import make_config
+    from sd.agent.run import setup_torch
+
+    zen3 = tmp_path / "cpuinfo"
+    zen3.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx avx2 fma\n")
+    assert runtime.cpu_flags(str(zen3)) == {"fpu", "sse2", "avx", "avx2", "fma"}
+    assert runtime.cpu_flags(str(tmp_path / "missing")) == set()
+    avx2, amx = {"avx2"}, {"avx2", "avx512f", "amx_bf16"}
+    assert "use fp32" in runtime.slow_bf16_warning("cpu", "bf16", avx2)
+    assert runtime.slow_bf16_warning("cpu", "bf16", amx) is None
+    assert runtime.slow_bf16_warning("cpu", "bf16", {"avx512_bf16"}) is None
+    assert runtime.slow_bf16_warning("cpu", "fp32", avx2) is None
+    assert runtime.slow_bf16_warning("cuda", "bf16", avx2) is None
+    assert runtime.slow_bf16_warning("cpu", "bf16", set()) is None      # flags unknown: no guess
+
+    # what a run prints: one line on stderr, and it goes on
+    monkeypatch.setattr(runtime, "cpu_flags", lambda cpuinfo="/proc/cpuinfo": {"avx2"})
+    setup_torch(make_config(size="tiny", sets=["agent.precision=bf16"]))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warning: --precision bf16")
+    setup_torch(make_config(size="tiny"))
+    assert capsys.readouterr().err == ""
+
+
+def test_bench_peak_follows_the_cpu_flags():
+    from sd.agent.bench import peak_flops
+
+    xeon, zen3 = {"avx2", "avx512f", "amx_bf16"}, {"avx2", "fma"}
+    assert peak_flops("cpu", "fp32", 1, zen3) * 2 == peak_flops("cpu", "fp32", 1, xeon)
+    assert peak_flops("cpu", "bf16", 1, xeon) == 16 * peak_flops("cpu", "fp32", 1, xeon)
+    assert peak_flops("cpu", "bf16", 1, zen3) == peak_flops("cpu", "fp32", 1, zen3)   # emulated
+    assert peak_flops("cpu", "fp32", 2, zen3) == 2 * peak_flops("cpu", "fp32", 1, zen3)
+    assert peak_flops("cuda", "fp32", 1, zen3) is None

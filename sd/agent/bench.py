@@ -22,18 +22,25 @@ import sys
 import time
 
 
-def peak_flops(device: str, precision: str, threads: int) -> float | None:
-    """Nominal peak: AVX-512 fp32 = 2 FMA units x 16 lanes x 2 = 64 FLOP/cycle/core;
-    AMX bf16 = 1024 FLOP/cycle/core; clock from /proc/cpuinfo (else 2.6 GHz)."""
+def peak_flops(device: str, precision: str, threads: int, flags: set[str] | None = None) -> float | None:
+    """Nominal peak per core from the CPU's flags: fp32 FMA = 2 units x lanes x 2 FLOP per
+    cycle, 64 with AVX-512 (16 lanes), 32 with AVX2 (8); bf16 = 1024 with AMX, 128 with
+    AVX512-BF16, else no better than fp32 (emulated). Clock from /proc/cpuinfo (else 2.6 GHz)."""
     if device != "cpu":
         return None
+    from sd.runtime import cpu_flags
+
+    flags = cpu_flags() if flags is None else flags
     ghz = 2.6
     try:
         mhz = [float(line.split(":")[1]) for line in open("/proc/cpuinfo") if line.startswith("cpu MHz")]
         ghz = max(mhz) / 1000 if mhz else ghz
     except OSError:
         pass
-    per_cycle = 1024 if precision == "bf16" else 64
+    fp32 = 64 if "avx512f" in flags or not flags else 32     # unknown flags: the Xeon's figure
+    per_cycle = fp32
+    if precision == "bf16":
+        per_cycle = 1024 if "amx_bf16" in flags else 128 if "avx512_bf16" in flags else fp32
     return threads * ghz * 1e9 * per_cycle
 
 
@@ -144,6 +151,10 @@ def run_bench(args) -> list[dict]:
           f"cores {os.cpu_count()}", flush=True)
     print(f"{'size':>5} {'prec':>5} {'s/update':>9} {'median':>8} {'cpu s':>7} {'wm s':>7} {'ac s':>7} "
           f"{'upd/s':>7} {'TFLOP':>7} {'%peak':>6} {'RSS GiB':>8}", flush=True)
+    from sd.runtime import slow_bf16_warning
+    warning = slow_bf16_warning(args.device, "bf16") if "bf16" in precisions else None
+    if warning:
+        print(f"# {warning}", flush=True)
     results = []
     for size in sizes if args.updates > 0 else []:     # --updates 0: env/eval figures only
         for precision in precisions:

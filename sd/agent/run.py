@@ -20,6 +20,7 @@ import math
 import os
 import shutil
 import signal
+import sys
 import time
 from dataclasses import dataclass, asdict
 from pathlib import Path
@@ -37,6 +38,7 @@ from sd.agent.runlog import Averager, RunLog, provenance
 from sd.atomic import atomic_write, atomic_write_text
 from sd.errors import UserError, unknown
 from sd.methods import MethodSpec, load_method
+from sd.runtime import slow_bf16_warning
 from sd.viz import grid, save_png
 
 # Test hook: a run whose environment sets this kills itself (SIGKILL, as `kill -9` would)
@@ -111,6 +113,9 @@ def setup_torch(cfg: RunConfig) -> int:
         torch._C._set_deterministic_algorithms(True, warn_only=False)
     elif not torch.cuda.is_available():
         raise UserError("--device cuda requested but no CUDA device is available; valid: cpu")
+    warning = slow_bf16_warning(cfg.device, cfg.agent.precision)
+    if warning:
+        print(warning, file=sys.stderr)
     torch.manual_seed(cfg.seed)
     return threads
 
