@@ -46,7 +46,7 @@ def configure_process() -> dict:
 
 # CPU flags (/proc/cpuinfo) with native bf16 matrix arithmetic. Without them oneDNN emulates
 # bf16: the `cpu`-preset update took 22.4 s in bf16 against 1.22 s in fp32 on an AVX2-only
-# AMD EPYC (Zen 3), where AMX made size S 1.6-2.2x faster in bf16 (BENCHMARKS.md).
+# AMD EPYC (Zen 3); on the Xeon with AMX, bf16 made size S 1.6-2.2x faster (BENCHMARKS.md).
 FAST_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
