@@ -62,6 +62,18 @@ def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> set[str]:
     return set()
 
 
+def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str | None:
+    """The CPU's model name ("AMD EPYC", "Intel(R) Xeon(R) ..."), None where unknown."""
+    try:
+        with open(cpuinfo) as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.partition(":")[2].strip() or None
+    except OSError:
+        pass
+    return None
+
+
 def slow_bf16_warning(device: str, precision: str, flags: set[str] | None = None) -> str | None:
     """One line to print when bf16 is asked for on a CPU without native bf16, else None.
     (A CPU whose flags cannot be read gets no warning.)"""

@@ -70,9 +70,11 @@ def test_bf16_on_a_cpu_without_native_bf16_is_warned_about(tmp_path, monkeypatch
     from sd.agent.run import setup_torch
 
     zen3 = tmp_path / "cpuinfo"
-    zen3.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx avx2 fma\n")
+    zen3.write_text("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse2 avx avx2 fma\n")
     assert runtime.cpu_flags(str(zen3)) == {"fpu", "sse2", "avx", "avx2", "fma"}
+    assert runtime.cpu_model(str(zen3)) == "AMD EPYC"
     assert runtime.cpu_flags(str(tmp_path / "missing")) == set()
+    assert runtime.cpu_model(str(tmp_path / "missing")) is None
     avx2, amx = {"avx2"}, {"avx2", "avx512f", "amx_bf16"}
     assert "use fp32" in runtime.slow_bf16_warning("cpu", "bf16", avx2)
     assert runtime.slow_bf16_warning("cpu", "bf16", amx) is None

@@ -63,7 +63,8 @@ def test_run_folder_contract_and_noop_rerun(tmp_path, capsys):
     assert config["agent"]["deter"] == 64 and config["method_spec"]["env"] == "clean"
     assert config["env"]["distracted"] is False and config["derived"]["action_dim"] == 1
     prov = json.loads((out / "provenance.json").read_text())
-    assert {"git_commit", "packages", "device", "torch_threads", "hostname", "start_time"} <= set(prov)
+    assert {"git_commit", "packages", "device", "torch_threads", "hostname", "start_time", "cpu"} <= set(prov)
+    assert set(prov["cpu"]) == {"model", "fast_bf16"}       # which CPU: runs of a study may move
     metrics = rows(out / "metrics.jsonl")
     assert [r["step"] for r in metrics] == [100, 200, 300]
     assert {"loss/image", "loss/reward", "loss/dyn", "loss/rep", "fps", "ups", "updates"} <= set(metrics[-1])

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from sd.atomic import atomic_write_text
-from sd.runtime import configure_process
+from sd.runtime import FAST_BF16_FLAGS, configure_process, cpu_flags, cpu_model
 
 LOG_FILES = ("metrics.jsonl", "eval.jsonl")
 
@@ -161,8 +161,11 @@ def provenance(device: str, threads: int) -> dict:
         "python": platform.python_version(),
         "device": device,
         "process": configure_process(),   # OMP_WAIT_POLICY, MUJOCO_GL, malloc tuning in force
-        "device_name": (torch.cuda.get_device_name() if device == "cuda" else platform.processor()
-                        or platform.machine()),
+        "device_name": (torch.cuda.get_device_name() if device == "cuda" else cpu_model()
+                        or platform.processor() or platform.machine()),
+        # the machine's CPU either way: runs of one study may land on different machines, and
+        # CPU numerics (AVX2 vs AVX-512 kernels) and speed differ between them
+        "cpu": {"model": cpu_model(), "fast_bf16": sorted(set(FAST_BF16_FLAGS) & cpu_flags())},
         "torch_threads": threads,
         "hostname": socket.gethostname(),
         "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
