@@ -20,7 +20,7 @@ from sd.errors import UserError, unknown
 
 # Modules that expose `register(sub, bench)`: `sub` is the top-level subparsers action,
 # `bench` the subparsers of `sd bench`. A module that is absent is skipped.
-_MODULES = ("sd.envs.cli", "sd.agent.cli", "sd.masks.cli")
+_MODULES = ("sd.envs.cli", "sd.agent.cli", "sd.masks.cli", "analysis.status")
 
 # the method table, torch-free (sd.methods), so `--help` stays fast
 from sd.methods import METHODS_FILE, method_table  # noqa: E402,F401

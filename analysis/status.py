@@ -1,0 +1,153 @@
+"""`sd status --profile NAME`: where a study stands, run by run, from its run folders alone
+(no torch, no Snakemake): finished, running, stopped or not started; env steps so far, the
+last evaluation, the training speed and the time left at that speed; the fitted mask
+models; and the core-hours the rest of the study needs at the speeds measured so far.
+
+A study that spans sessions resumes each run from its checkpoint; this is what to look at
+before starting the next session's share (`snakemake -j2 ... --config profile=NAME`).
+
+"Running" means a run's logs were written in the last `--stale` seconds (a run writes a
+metrics row every `log_every` env steps, ~1.5 min in the CPU studies); a run that is not
+finished and not running is "stopped" and resumes from its last checkpoint (every
+`ckpt_every` env steps), which may be a little behind its last logged step.
+"""
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from pathlib import Path
+
+from analysis import paths
+
+STALE_S = 600.0
+LOGS = ("metrics.jsonl", "eval.jsonl", "train.log")
+
+
+def _rows(path: Path) -> list[dict]:
+    from sd.agent.runlog import read_live_jsonl       # light: no torch
+    try:
+        return read_live_jsonl(path) if path.exists() else []
+    except ValueError:
+        return []                                      # a damaged log: shown as no rows
+
+
+def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
+    """One run's state from its folder (root: the folder the study's results path is
+    relative to)."""
+    folder = root / run.dir
+    steps = int(run.settings.get("steps") or 0)
+    metrics, evals = _rows(folder / "metrics.jsonl"), _rows(folder / "eval.jsonl")
+    last = metrics[-1] if metrics else {}
+    step = int(last.get("step", evals[-1]["step"] if evals else 0))
+    written = [p.stat().st_mtime for p in (folder / name for name in LOGS) if p.exists()]
+    if (folder / paths.DONE).exists():
+        state = "finished"
+    elif written and now - max(written) <= stale_s:
+        state = "running"
+    elif metrics or evals:
+        state = "stopped"
+    else:
+        state = "not started"
+    fps = last.get("fps")
+    left = max(steps - step, 0) if state != "finished" else 0
+    return {"experiments": list(run.experiments), "task": run.task, "method": run.method,
+            "seed": run.seed, "dir": run.dir, "state": state, "step": step, "steps": steps,
+            "last_eval": ({"step": evals[-1]["step"], "return": evals[-1]["return_mean"]}
+                          if evals else None),
+            "env_steps_per_s": fps, "eta_s": left / fps if fps and left else (0.0 if not left else None)}
+
+
+def study_status(study, root: Path = Path("."), now: float | None = None,
+                 stale_s: float = STALE_S) -> dict:
+    """Every run of the study (config order) and every mask model it fits, with totals."""
+    now = time.time() if now is None else now
+    runs = [run_status(r, root, now, stale_s) for r in study.runs.values()]
+    masks = []
+    for task, model, n, seed in study.mask_fits():
+        folder = paths.mask_model_dir(task, model, n, seed, study.results)
+        masks.append({"task": task, "model": f"{model}-{n}", "seed": seed, "dir": folder,
+                      "fitted": (root / folder / "model.json").exists()})
+    # time left: each unfinished run at its own measured speed, a run without one at the
+    # median speed of the study's runs that have one (evaluation time not counted)
+    rates = [r["env_steps_per_s"] for r in runs if r["env_steps_per_s"]]
+    median = statistics.median(rates) if rates else None
+    core_s, unknown = 0.0, 0
+    for r in runs:
+        left = r["steps"] - r["step"] if r["state"] != "finished" else 0
+        rate = r["env_steps_per_s"] or median
+        if left and rate:
+            core_s += left / rate
+        elif left:
+            unknown += 1
+    counts = {s: sum(r["state"] == s for r in runs) for s in ("finished", "running", "stopped", "not started")}
+    return {"profile": study.profile, "results": str(root / study.results), "runs": runs,
+            "mask_models": masks, "counts": counts, "core_hours_left": core_s / 3600,
+            "runs_without_speed": unknown}
+
+
+def _hours(seconds: float | None) -> str:
+    if seconds is None:
+        return "?"
+    minutes = round(seconds / 60)
+    return f"{minutes // 60}:{minutes % 60:02d}"
+
+
+def format_status(status: dict, jobs: int = 2) -> str:
+    header = ("experiment", "task", "method", "seed", "state", "env steps", "last eval", "env steps/s", "left")
+    lines = []
+    for r in status["runs"]:
+        ev = r["last_eval"]
+        lines.append((",".join(r["experiments"]), r["task"], r["method"], str(r["seed"]), r["state"],
+                      f"{r['step']:,} / {r['steps']:,}",
+                      f"{ev['return']:.1f} @ {ev['step']:,}" if ev else "-",
+                      f"{r['env_steps_per_s']:.1f}" if r["env_steps_per_s"] else "-",
+                      "-" if r["state"] == "finished" else _hours(r["eta_s"])))
+    widths = [max(len(row[i]) for row in [header, *lines]) for i in range(len(header))]
+    out = [f"study {status['profile']} ({status['results']})",
+           "  ".join(h.ljust(w) for h, w in zip(header, widths))]
+    out += ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in lines]
+    c = status["counts"]
+    out.append(f"{len(status['runs'])} runs: {c['finished']} finished, {c['running']} running, "
+               f"{c['stopped']} stopped (each resumes from its checkpoint), {c['not started']} not started")
+    if status["mask_models"]:
+        fitted = sum(m["fitted"] for m in status["mask_models"])
+        out.append(f"mask models: {fitted} of {len(status['mask_models'])} fitted"
+                   + "".join(f"; missing {m['dir']}" for m in status["mask_models"] if not m["fitted"]))
+    left = status["core_hours_left"]
+    if left:
+        note = (f" ({status['runs_without_speed']} run(s) with no speed measured yet not counted)"
+                if status["runs_without_speed"] else "")
+        out.append(f"left: ~{left:.1f} core-hours of training at the speeds measured so far, "
+                   f"~{left / jobs:.1f} h on -j{jobs} (evaluations not counted){note}")
+    elif status["runs_without_speed"]:
+        out.append(f"left: {status['runs_without_speed']} run(s), no speed measured yet")
+    return "\n".join(out)
+
+
+def _status(args) -> int:
+    from analysis.study import load_study
+    from sd.atomic import atomic_write_text
+
+    study = load_study({"profile": args.profile})
+    status = study_status(study, Path(args.root), stale_s=args.stale)
+    print(format_status(status, args.jobs))
+    if args.json:
+        atomic_write_text(Path(args.json), json.dumps(status, indent=1))
+    return 0
+
+
+def register(sub, bench) -> None:
+    from analysis.study import DEFAULT_PROFILE
+
+    p = sub.add_parser("status", help="where a study stands: each run finished, running, stopped "
+                                      "or not started, its last evaluation and time left",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--profile", default=DEFAULT_PROFILE, help="a study profile (`sd list profiles`)")
+    p.add_argument("--root", default=".", help="the folder the profile's results path is relative "
+                                               "to: where Snakemake ran (default: here)")
+    p.add_argument("--stale", type=float, default=STALE_S,
+                   help="seconds without a log write after which a run counts as stopped")
+    p.add_argument("--jobs", type=int, default=2, help="parallel runs for the time estimate")
+    p.add_argument("--json", default=None, help="also write the status as JSON here")
+    p.set_defaults(func=_status)
