@@ -46,7 +46,8 @@ class FigureSpec:
     final_fraction: float = 0.1
     footnote: str = ""                  # budget line(s), printed small under the figure
     run_dirs: dict | None = None        # (task, method, seed) -> run dir (qualitative)
-    reference: str | None = None        # published curves drawn beside ours (curves): dreamerv3
+    reference: str | list | tuple | None = None   # published curves drawn beside ours (curves):
+                                        # a name of REFERENCES or a list of them
     pretrained: tuple = ()              # mask models with pretrained weights (labels; the
                                         # rest of analysis.labels.OFFLINE_CAPABLE are offline)
 
@@ -169,24 +170,34 @@ def draw_curves(data: Tidy, spec: FigureSpec):
                          palette=palette, errorbar="se", ax=ax, linewidth=1.5)
             ax.set_xlabel("env steps")
             ax.set_ylabel("test return")
-            if spec.reference:
-                _reference_curves(ax, spec.reference, task, float(sel.step.max()))
+            for name in reference_names(spec.reference):
+                _reference_curves(ax, name, task, float(sel.step.max()))
         ax.set_title(labels.task_label(task), fontsize=10)
     return _finish(fig, axes, spec)
 
 
 REFERENCE_DIR = Path(__file__).resolve().parent / "reference_curves"
 REFERENCES = {
-    # name -> (file, legend label)
+    # name -> (file, legend label, line colour): each file's "source" and "what" say where
+    # its numbers come from and what x and y are (x always env steps = frames here)
     "dreamerv3": ("dreamerv3_dmcvision.json",
-                  "DreamerV3 official (clean, size S, ratio 512; 5 seeds, min-max)"),
+                  "DreamerV3 official (clean, size S, ratio 512; 5 seeds, min-max)", "0.3"),
+    "tdmpc2-pixels": ("tdmpc2_pixels_dmc.json",
+                      "TD-MPC2 official, pixels (clean; 3 seeds, min-max)", "tab:brown"),
 }
+
+
+def reference_names(reference) -> tuple[str, ...]:
+    """A figure's `reference:` (None, a name, or a list of names) as a tuple of names."""
+    if not reference:
+        return ()
+    return (reference,) if isinstance(reference, str) else tuple(reference)
 
 
 def reference_curves(name: str, task: str) -> pd.DataFrame:
     """Published per-seed curves of `task` as a tidy frame (seed, step, return); empty when
     the reference has no such task."""
-    file, _ = REFERENCES[name]
+    file = REFERENCES[name][0]
     table = __import__("json").loads((REFERENCE_DIR / file).read_text())["tasks"].get(task, {})
     rows = [{"seed": seed, "step": x, "return": y}
             for seed, curve in table.items() for x, y in zip(curve["steps"], curve["returns"])]
@@ -195,18 +206,24 @@ def reference_curves(name: str, task: str) -> pd.DataFrame:
 
 def _reference_curves(ax, name: str, task: str, last_step: float) -> None:
     """Mean and min-max band of the reference's seeds, up to its first point past our last
-    evaluation (the reference is binned coarsely: DreamerV3's scores every 30k steps)."""
+    evaluation (references are binned coarsely: DreamerV3's scores every 30k env steps,
+    TD-MPC2's every 200k)."""
     curves = reference_curves(name, task)
     if curves.empty:
         return
     steps = np.sort(curves.step.unique())
     past = steps[steps >= last_step]
-    stop = past[0] if len(past) else steps[-1]
+    # the first bin past our last evaluation, unless it would stretch the axis past twice
+    # our range (TD-MPC2's 200k bins beside an 80k study): then the bins up to it only
+    stop = past[0] if len(past) and past[0] <= 2 * last_step else last_step
     sel = curves[curves.step <= stop].groupby("step")["return"]
+    if not len(sel):
+        return
     lo, hi, mean = sel.min(), sel.max(), sel.mean()
-    ax.fill_between(mean.index, lo.values, hi.values, color="0.6", alpha=0.25, linewidth=0)
-    ax.plot(mean.index, mean.values, color="0.3", linestyle="--", linewidth=1.2,
-            marker="o", markersize=3, label=REFERENCES[name][1])
+    _, label, colour = REFERENCES[name]
+    ax.fill_between(mean.index, lo.values, hi.values, color=colour, alpha=0.15, linewidth=0)
+    ax.plot(mean.index, mean.values, color=colour, linestyle="--", linewidth=1.2,
+            marker="o", markersize=3, label=label)
 
 
 def draw_iou_vs_return(data: Tidy, spec: FigureSpec):

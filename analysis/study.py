@@ -216,6 +216,11 @@ def _one_line(error) -> str:
     if error.validator == "required":
         missing = [k for k in error.validator_value if k not in value]
         return f"at {at}: missing key {missing[0]!r} (required: {', '.join(error.validator_value)})"
+    if error.validator == "oneOf" and error.context:
+        # a name or a list of names (a figure's `reference`): report the bad name itself
+        enums = [e for e in error.context if e.validator == "enum"]
+        if enums:
+            return _one_line(max(enums, key=lambda e: len(e.absolute_path)))
     if error.validator == "anyOf":
         options = [repr(o["const"]) if "const" in o else f"{o.get('type', 'a value')}"
                    + (f" >= {o['minimum']}" if "minimum" in o else "") for o in error.validator_value]

@@ -43,7 +43,8 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=Path, required=True, help="a study's runs/ folder")
     p.add_argument("--task", required=True, help="task of the panel, e.g. dmc/cheetah-run")
     p.add_argument("--methods", required=True, help="comma-separated, in legend order")
-    p.add_argument("--reference", choices=sorted(figures.REFERENCES), default=None)
+    p.add_argument("--reference", default=None, metavar="NAME[,NAME]",
+                   help=f"published curves beside ours: {', '.join(sorted(figures.REFERENCES))}")
     p.add_argument("--title", default=None)
     p.add_argument("--out", required=True, help="output stem (.png and .pdf are written)")
     p.add_argument("--copy-evals", type=Path, default=None,
@@ -55,6 +56,10 @@ def main(argv=None) -> int:
                    help="the peer check's budget in env steps (default: our last evaluation)")
     args = p.parse_args(argv)
     methods = args.methods.split(",")
+    references = args.reference.split(",") if args.reference else []
+    bad = [r for r in references if r not in figures.REFERENCES]
+    if bad:
+        p.error(f"--reference {bad[0]}: not a reference; valid: {', '.join(sorted(figures.REFERENCES))}")
     pair = args.peer_check.split(",") if args.peer_check else None
     if pair is not None and (len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(methods)):
         p.error(f"--peer-check {args.peer_check}: two different methods of --methods ({args.methods}), as OURS,PEER")
@@ -66,7 +71,7 @@ def main(argv=None) -> int:
     state = "; ".join(f"{r['method']} seed {r['seed']}: {'finished' if r['done'] else 'running'}"
                       for r in records)
     spec = figures.FigureSpec(kind="curves", title=args.title or f"{args.task} (runs in progress)",
-                              methods=methods, tasks=[args.task], reference=args.reference,
+                              methods=methods, tasks=[args.task], reference=references,
                               footnote=f"snapshot of {args.runs}: {state}")
     data = load_runs(records)
     for path in figures.render(data, spec, args.out):

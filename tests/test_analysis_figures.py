@@ -134,3 +134,47 @@ def test_curves_draw_the_official_reference_up_to_past_our_last_step(data):
     # a task the reference does not have gets no reference line
     fig_spec = spec("curves", ["dreamer"], ["dmc/cartpole-swingup"])
     assert figures.reference_curves("dreamerv3", "metaworld/door-open").empty
+
+
+def test_curves_draw_several_references_each_within_twice_our_range(data):
+    """reference: [dreamerv3, tdmpc2-pixels]: both drawn, each in its own colour. TD-MPC2's
+    file counts agent steps (action repeat 2): here x is frames, 200k per 100k-step bin. Beside
+    our 19k steps its first bin past them (200k) would stretch the axis 10x, so only its 0 is
+    drawn; the DreamerV3 bin at 30k (< 2 x 19k) is."""
+    import dataclasses
+    import json
+
+    table = json.loads((figures.REFERENCE_DIR / "tdmpc2_pixels_dmc.json").read_text())
+    cheetah = table["tasks"]["dmc/cheetah-run"]
+    assert sorted(cheetah) == ["seed1", "seed2", "seed3"]
+    assert cheetah["seed1"]["steps"][:3] == [0, 200_000, 400_000] and cheetah["seed1"]["returns"][1] == 300.5
+    assert figures.reference_curves("tdmpc2-pixels", "dmc/cartpole-swingup").empty   # not in its set
+    assert figures.reference_names(None) == () and figures.reference_names("dreamerv3") == ("dreamerv3",)
+
+    fig_spec = spec("curves", ["dreamer"], ["dmc/cartpole-swingup"])
+    fig_spec.reference = ["dreamerv3", "tdmpc2-pixels"]
+    ax = visible(figures.draw_curves(data, fig_spec))[0]
+    names = [line.get_label() for line in ax.get_lines()]
+    assert sum(n.startswith("DreamerV3 official") for n in names) == 1
+    assert not any(n.startswith("TD-MPC2 official") for n in names)     # no cartpole-swingup curves
+
+    data_cheetah = dataclasses.replace(data, evals=data.evals.assign(task="dmc/cheetah-run"))
+    fig_spec = spec("curves", ["dreamer"], ["dmc/cheetah-run"])
+    fig_spec.reference = ["dreamerv3", "tdmpc2-pixels"]
+    ax = visible(figures.draw_curves(data_cheetah, fig_spec))[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    tdmpc2 = next(line for label, line in lines.items() if label.startswith("TD-MPC2 official"))
+    dreamer = next(line for label, line in lines.items() if label.startswith("DreamerV3 official"))
+    assert list(tdmpc2.get_xdata()) == [0] and tdmpc2.get_ydata()[0] == pytest.approx((4.2 + 4.7 + 7.3) / 3)
+    assert list(dreamer.get_xdata()) == [30000] and tdmpc2.get_color() != dreamer.get_color()
+
+
+def test_the_schema_names_every_reference():
+    import yaml
+
+    schema = yaml.safe_load((Path(__file__).resolve().parent.parent / "workflow" / "schemas"
+                             / "study.schema.yaml").read_text())
+    assert sorted(schema["$defs"]["reference_name"]["enum"]) == sorted(figures.REFERENCES)
+    for file, label, colour in figures.REFERENCES.values():
+        meta = __import__("json").loads((figures.REFERENCE_DIR / file).read_text())
+        assert meta["source"] and "x = env steps" in meta["what"]

@@ -140,6 +140,8 @@ $defs:
     minItems: 1
     uniqueItems: true
     items: {type: integer, minimum: 0}
+  reference_name:
+    enum: [dreamerv3, tdmpc2-pixels]     # analysis.figures.REFERENCES
   names:
     type: array
     minItems: 1
@@ -255,12 +257,20 @@ $defs:
         $ref: "#/$defs/names"
         description: methods to draw, in legend order (default - every method)
       reference:
-        enum: [dreamerv3]
+        oneOf:
+          - $ref: "#/$defs/reference_name"
+          - type: array
+            items: {$ref: "#/$defs/reference_name"}
+            minItems: 1
+            uniqueItems: true
         description: >
           curves only - draw published reference curves beside ours where they exist for a
-          panel's task; dreamerv3 = the official DreamerV3 on clean DMC vision
-          (analysis/reference_curves/dreamerv3_dmcvision.json: size S, train ratio 512, 5 seeds;
-          mean and min-max band), up to a little past our last evaluation
+          panel's task (a name or a list of names); dreamerv3 = the official DreamerV3 on
+          clean DMC vision (analysis/reference_curves/dreamerv3_dmcvision.json: size S, train
+          ratio 512, 5 seeds), tdmpc2-pixels = the official TD-MPC2 from pixels on clean DMC
+          (tdmpc2_pixels_dmc.json: 3 seeds; cartpole-swingup-sparse, cheetah-run,
+          reacher-easy, walker-run); each as its mean and min-max band, up to a little past
+          our last evaluation
       tasks:
         $ref: "#/$defs/names"
         description: panels, in order (default - every task)
