@@ -1,15 +1,18 @@
 """`sd status --profile NAME`: where a study stands, run by run, from its run folders alone
 (no torch, no Snakemake): finished, running, stopped or not started; env steps so far, the
 last evaluation, the training speed and the time left at that speed; the fitted mask
-models; and the core-hours the rest of the study needs at the speeds measured so far.
+models; and the run-hours the rest of the study needs at the speeds measured so far (one
+run per Snakemake job: core-hours when `train_threads` is 1).
 
 A study that spans sessions resumes each run from its checkpoint; this is what to look at
 before starting the next session's share (`snakemake -j2 ... --config profile=NAME`).
 
-"Running" means a run's logs were written in the last `--stale` seconds (a run writes a
-metrics row every `log_every` env steps, ~1.5 min in the CPU studies); a run that is not
-finished and not running is "stopped" and resumes from its last checkpoint (every
-`ckpt_every` env steps), which may be a little behind its last logged step.
+"Running" means a run's logs (metrics.jsonl, eval.jsonl, train.log) were written in the last
+`--stale` seconds (a run writes a metrics row every `log_every` env steps, ~1.5 min in the
+CPU studies); a run that is not finished and not running is "stopped" and resumes from its
+last checkpoint (every `ckpt_every` env steps), which may be a little behind its last
+logged step. "To extend": finished below the study's budget (a raised `steps`), which the
+next run resumes. "Damaged": a log with a line that does not parse before its last.
 """
 from __future__ import annotations
 
@@ -24,38 +27,48 @@ STALE_S = 600.0
 LOGS = ("metrics.jsonl", "eval.jsonl", "train.log")
 
 
-def _rows(path: Path) -> list[dict]:
+def _rows(path: Path) -> list[dict] | None:
+    """A log's rows ([] when absent), None when it is damaged (a bad line before the last)."""
     from sd.agent.runlog import read_live_jsonl       # light: no torch
     try:
         return read_live_jsonl(path) if path.exists() else []
     except ValueError:
-        return []                                      # a damaged log: shown as no rows
+        return None
 
 
 def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     """One run's state from its folder (root: the folder the study's results path is
-    relative to)."""
+    relative to): finished, to extend (a `done` below the study's budget: a raised budget
+    resumes it), running, stopped, damaged (a log that does not parse) or not started."""
     folder = root / run.dir
     steps = int(run.settings.get("steps") or 0)
     metrics, evals = _rows(folder / "metrics.jsonl"), _rows(folder / "eval.jsonl")
-    last = metrics[-1] if metrics else {}
-    step = int(last.get("step", evals[-1]["step"] if evals else 0))
+    damaged = metrics is None or evals is None
+    metrics, evals = metrics or [], evals or []
+    logged = [r["step"] for r in (metrics[-1:] + evals[-1:]) if "step" in r]
+    step = int(max(logged)) if logged else 0
+    speeds = [r["fps"] for r in metrics if r.get("fps")]    # a row without one: e.g. a peer's episode row
     written = [p.stat().st_mtime for p in (folder / name for name in LOGS) if p.exists()]
-    if (folder / paths.DONE).exists():
-        state = "finished"
+    if damaged:
+        state = "damaged"
+    elif (folder / paths.DONE).exists():
+        state = "finished" if step >= steps else "to extend"
     elif written and now - max(written) <= stale_s:
         state = "running"
-    elif metrics or evals:
-        state = "stopped"
+    elif written:
+        state = "stopped"                              # rows or only a train.log: a start that stopped
     else:
         state = "not started"
-    fps = last.get("fps")
-    left = max(steps - step, 0) if state != "finished" else 0
+    fps = speeds[-1] if speeds else None
+    left = 0 if state == "finished" else max(steps - step, 0)
     return {"experiments": list(run.experiments), "task": run.task, "method": run.method,
             "seed": run.seed, "dir": run.dir, "state": state, "step": step, "steps": steps,
-            "last_eval": ({"step": evals[-1]["step"], "return": evals[-1]["return_mean"]}
-                          if evals else None),
-            "env_steps_per_s": fps, "eta_s": left / fps if fps and left else (0.0 if not left else None)}
+            "left": left, "last_eval": ({"step": evals[-1]["step"], "return": evals[-1]["return_mean"]}
+                                        if evals else None),
+            "env_steps_per_s": fps, "eta_s": (left / fps if fps else None) if left else 0.0}
+
+
+STATES = ("finished", "to extend", "running", "stopped", "damaged", "not started")
 
 
 def study_status(study, root: Path = Path("."), now: float | None = None,
@@ -69,20 +82,23 @@ def study_status(study, root: Path = Path("."), now: float | None = None,
         masks.append({"task": task, "model": f"{model}-{n}", "seed": seed, "dir": folder,
                       "fitted": (root / folder / "model.json").exists()})
     # time left: each unfinished run at its own measured speed, a run without one at the
-    # median speed of the study's runs that have one (evaluation time not counted)
-    rates = [r["env_steps_per_s"] for r in runs if r["env_steps_per_s"]]
-    median = statistics.median(rates) if rates else None
-    core_s, unknown = 0.0, 0
+    # median speed of the same method's runs that have one (evaluation time not counted);
+    # a method that logs no speed (the random baseline) is left out and counted
+    by_method: dict[str, list[float]] = {}
     for r in runs:
-        left = r["steps"] - r["step"] if r["state"] != "finished" else 0
-        rate = r["env_steps_per_s"] or median
-        if left and rate:
-            core_s += left / rate
-        elif left:
+        if r["env_steps_per_s"]:
+            by_method.setdefault(r["method"], []).append(r["env_steps_per_s"])
+    run_s, unknown = 0.0, 0
+    for r in runs:
+        rate = r["env_steps_per_s"] or (statistics.median(by_method[r["method"]])
+                                        if r["method"] in by_method else None)
+        if r["left"] and rate:
+            run_s += r["left"] / rate
+        elif r["left"]:
             unknown += 1
-    counts = {s: sum(r["state"] == s for r in runs) for s in ("finished", "running", "stopped", "not started")}
+    counts = {s: sum(r["state"] == s for r in runs) for s in STATES}
     return {"profile": study.profile, "results": str(root / study.results), "runs": runs,
-            "mask_models": masks, "counts": counts, "core_hours_left": core_s / 3600,
+            "mask_models": masks, "counts": counts, "run_hours_left": run_s / 3600,
             "runs_without_speed": unknown}
 
 
@@ -102,23 +118,25 @@ def format_status(status: dict, jobs: int = 2) -> str:
                       f"{r['step']:,} / {r['steps']:,}",
                       f"{ev['return']:.1f} @ {ev['step']:,}" if ev else "-",
                       f"{r['env_steps_per_s']:.1f}" if r["env_steps_per_s"] else "-",
-                      "-" if r["state"] == "finished" else _hours(r["eta_s"])))
+                      _hours(r["eta_s"]) if r["left"] else "-"))
     widths = [max(len(row[i]) for row in [header, *lines]) for i in range(len(header))]
     out = [f"study {status['profile']} ({status['results']})",
            "  ".join(h.ljust(w) for h, w in zip(header, widths))]
     out += ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in lines]
     c = status["counts"]
     out.append(f"{len(status['runs'])} runs: {c['finished']} finished, {c['running']} running, "
-               f"{c['stopped']} stopped (each resumes from its checkpoint), {c['not started']} not started")
+               f"{c['stopped']} stopped (each resumes from its checkpoint), {c['not started']} not started"
+               + (f", {c['to extend']} to extend (finished below the budget)" if c["to extend"] else "")
+               + (f", {c['damaged']} damaged (a log that does not parse)" if c["damaged"] else ""))
     if status["mask_models"]:
         fitted = sum(m["fitted"] for m in status["mask_models"])
         out.append(f"mask models: {fitted} of {len(status['mask_models'])} fitted"
                    + "".join(f"; missing {m['dir']}" for m in status["mask_models"] if not m["fitted"]))
-    left = status["core_hours_left"]
+    left = status["run_hours_left"]
     if left:
-        note = (f" ({status['runs_without_speed']} run(s) with no speed measured yet not counted)"
-                if status["runs_without_speed"] else "")
-        out.append(f"left: ~{left:.1f} core-hours of training at the speeds measured so far, "
+        note = (f" ({status['runs_without_speed']} run(s) with no speed measured for their method "
+                f"not counted)" if status["runs_without_speed"] else "")
+        out.append(f"left: ~{left:.1f} run-hours of training at the speeds measured so far, "
                    f"~{left / jobs:.1f} h on -j{jobs} (evaluations not counted){note}")
     elif status["runs_without_speed"]:
         out.append(f"left: {status['runs_without_speed']} run(s), no speed measured yet")

@@ -217,10 +217,16 @@ def _one_line(error) -> str:
         missing = [k for k in error.validator_value if k not in value]
         return f"at {at}: missing key {missing[0]!r} (required: {', '.join(error.validator_value)})"
     if error.validator == "oneOf" and error.context:
-        # a name or a list of names (a figure's `reference`): report the bad name itself
-        enums = [e for e in error.context if e.validator == "enum"]
-        if enums:
-            return _one_line(max(enums, key=lambda e: len(e.absolute_path)))
+        # a name or a list of names (a figure's `reference`): a bad name is reported as itself;
+        # a list that is wrong as a list (empty, a name twice) by what is wrong with it
+        depth = len(error.absolute_path)
+        names = [e for e in error.context if e.validator == "enum"
+                 and (isinstance(value, str) or len(e.absolute_path) > depth)]
+        if names:
+            return _one_line(max(names, key=lambda e: len(e.absolute_path)))
+        as_list = [e for e in error.context if e.validator in ("minItems", "uniqueItems")]
+        if isinstance(value, list) and as_list:
+            return f"at {at}: {as_list[0].message.splitlines()[0]}"
     if error.validator == "anyOf":
         options = [repr(o["const"]) if "const" in o else f"{o.get('type', 'a value')}"
                    + (f" >= {o['minimum']}" if "minimum" in o else "") for o in error.validator_value]

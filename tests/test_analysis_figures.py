@@ -139,8 +139,9 @@ def test_curves_draw_the_official_reference_up_to_past_our_last_step(data):
 def test_curves_draw_several_references_each_within_twice_our_range(data):
     """reference: [dreamerv3, tdmpc2-pixels]: both drawn, each in its own colour. TD-MPC2's
     file counts agent steps (action repeat 2): here x is frames, 200k per 100k-step bin. Beside
-    our 19k steps its first bin past them (200k) would stretch the axis 10x, so only its 0 is
-    drawn; the DreamerV3 bin at 30k (< 2 x 19k) is."""
+    our 19k steps its first bin past them (200k) would stretch the axis 10x, so only its step
+    0 is drawn; the DreamerV3 bin at 30k (< 2 x 19k) is. Beside a run to 120k, TD-MPC2's 0 and
+    200k bins are drawn."""
     import dataclasses
     import json
 
@@ -165,8 +166,17 @@ def test_curves_draw_several_references_each_within_twice_our_range(data):
     lines = {line.get_label(): line for line in ax.get_lines()}
     tdmpc2 = next(line for label, line in lines.items() if label.startswith("TD-MPC2 official"))
     dreamer = next(line for label, line in lines.items() if label.startswith("DreamerV3 official"))
-    assert list(tdmpc2.get_xdata()) == [0] and tdmpc2.get_ydata()[0] == pytest.approx((4.2 + 4.7 + 7.3) / 3)
-    assert list(dreamer.get_xdata()) == [30000] and tdmpc2.get_color() != dreamer.get_color()
+    assert list(tdmpc2.get_xdata()) == [0] and list(dreamer.get_xdata()) == [30000]
+
+    longer = dataclasses.replace(data_cheetah, evals=data_cheetah.evals.assign(
+        step=data_cheetah.evals.step * 120_000 // data_cheetah.evals.step.max()))
+    ax = visible(figures.draw_curves(longer, fig_spec))[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    tdmpc2 = next(line for label, line in lines.items() if label.startswith("TD-MPC2 official"))
+    dreamer = next(line for label, line in lines.items() if label.startswith("DreamerV3 official"))
+    assert list(tdmpc2.get_xdata()) == [0, 200_000]
+    assert list(tdmpc2.get_ydata()) == pytest.approx([(4.2 + 4.7 + 7.3) / 3, (300.5 + 242.7 + 315.9) / 3])
+    assert list(dreamer.get_xdata()) == [30000, 60000, 90000, 120000] and tdmpc2.get_color() != dreamer.get_color()
 
 
 def test_the_schema_names_every_reference():

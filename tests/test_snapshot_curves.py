@@ -15,6 +15,7 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     runs = tmp_path / "runs"
     shutil.copytree(DATA_RUNS, runs)
     (runs / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "done").unlink()   # still running
+    (runs / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "provenance.json").write_text('{"cpu": {}}')
     shutil.copytree(runs / "dmc-cartpole-swingup" / "dreamer" / "seed1",       # a kept copy: not a run
                     runs / "dmc-cartpole-swingup" / "dreamer" / "seed1-to-72k")
     out = tmp_path / "fig" / "curves"
@@ -31,6 +32,7 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     assert rows and "return_mean" in rows[0]
     metrics = tmp_path / "copies" / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "metrics.jsonl"
     assert metrics.read_bytes() == (runs / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "metrics.jsonl").read_bytes()
+    assert (metrics.parent / "provenance.json").read_text() == '{"cpu": {}}'
     assert not (metrics.parent / "done").exists()            # a copy is not a run folder
 
     # the peer check so far, dreamer against sd-gt's seed range, up to a budget: its table

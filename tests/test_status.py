@@ -1,5 +1,5 @@
-"""`sd status`: a study's runs read from their folders -- finished, running, stopped, not
-started -- with the last evaluation, the speed and the time left."""
+"""`sd status`: a study's runs read from their folders -- finished, to extend, running,
+stopped, damaged, not started -- with the last evaluation, the speed and the time left."""
 import json
 import os
 import time
@@ -9,39 +9,60 @@ from analysis.study import load_study
 from sd.cli import main
 
 
-def _write_run(folder, steps_done, fps, evals, done=False, age_s=0.0):
+def _write_run(folder, steps_done, fps, evals, done=False, age_s=0.0, metrics=True):
     folder.mkdir(parents=True)
-    rows = [{"step": s, "fps": fps, "ups": 0.7} for s in range(100, steps_done + 1, 100)]
-    (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    if metrics:
+        rows = [{"step": s, "fps": fps, "ups": 0.7} for s in range(100, steps_done + 1, 100)]
+        rows.append({"step": steps_done, "train/return": 1.0})       # an episode row: no fps
+        (folder / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     (folder / "eval.jsonl").write_text("".join(json.dumps({"step": s, "return_mean": r}) + "\n"
                                                for s, r in evals))
     if done:
         (folder / "done").write_text("{}")
+    _age(folder, age_s)
+
+
+def _age(folder, age_s):
     stamp = time.time() - age_s
-    for name in ("metrics.jsonl", "eval.jsonl"):
-        os.utime(folder / name, (stamp, stamp))
+    for path in folder.iterdir():
+        os.utime(path, (stamp, stamp))
 
 
 def test_status_of_a_study_in_progress(tmp_path, capsys):
     study = load_study({"profile": "smoke"})          # 400 env steps per run
     runs = list(study.runs.values())
-    finished, running, stopped = runs[0], runs[1], runs[2]
-    _write_run(tmp_path / finished.dir, 400, 50.0, [(0, 5.0), (200, 7.0), (400, 9.5)], done=True)
-    _write_run(tmp_path / running.dir, 200, 10.0, [(0, 4.0), (200, 6.0)])
-    _write_run(tmp_path / stopped.dir, 300, 20.0, [(0, 3.0)], age_s=3600)
-    (tmp_path / runs[3].dir).mkdir(parents=True)       # a folder, nothing logged yet
+    by_method = {}
+    for r in runs:
+        by_method.setdefault(r.method, []).append(r)
+    dreamer0, dreamer1 = by_method["dreamer"]
+    sd_gt0, sd_gt1 = by_method["sd-gt"]
+    random0 = by_method["random"][0]
+    _write_run(tmp_path / dreamer0.dir, 400, 50.0, [(0, 5.0), (200, 7.0), (400, 9.5)], done=True)
+    _write_run(tmp_path / dreamer1.dir, 200, 10.0, [(0, 4.0), (200, 6.0)])             # running
+    _write_run(tmp_path / sd_gt0.dir, 300, 20.0, [(0, 3.0)], age_s=3600)               # stopped
+    (tmp_path / sd_gt1.dir).mkdir(parents=True)                                        # a start that
+    (tmp_path / sd_gt1.dir / "train.log").write_text("Traceback ...\n")                # failed early
+    _age(tmp_path / sd_gt1.dir, 3600)
+    _write_run(tmp_path / random0.dir, 0, None, [(0, 6.0), (200, 6.5)], metrics=False, done=True)  # below budget
 
     status = study_status(study, tmp_path)
-    by_key = {(r["task"], r["method"], r["seed"]): r for r in status["runs"]}
+    got = {(r["method"], r["seed"]): r for r in status["runs"]}
     assert [r["method"] for r in status["runs"]] == [r.method for r in runs]   # config order
-    f, r, s = by_key[finished.key], by_key[running.key], by_key[stopped.key]
-    assert f["state"] == "finished" and f["eta_s"] == 0.0 and f["last_eval"] == {"step": 400, "return": 9.5}
+    f, r, s = got[("dreamer", 0)], got[("dreamer", 1)], got[("sd-gt", 0)]
+    assert f["state"] == "finished" and f["left"] == 0 and f["last_eval"] == {"step": 400, "return": 9.5}
     assert r["state"] == "running" and r["step"] == 200 and r["eta_s"] == 200 / 10.0
-    assert s["state"] == "stopped" and s["step"] == 300 and s["eta_s"] == 100 / 20.0
-    assert by_key[runs[3].key]["state"] == "not started"
-    assert status["counts"] == {"finished": 1, "running": 1, "stopped": 1, "not started": len(runs) - 3}
-    # the rest at the median measured speed (20 env steps/s): 20 + 5 s, and 400 / 20 s per new run
-    assert abs(status["core_hours_left"] * 3600 - (20 + 5 + (len(runs) - 3) * 400 / 20.0)) < 1e-6
+    assert s["state"] == "stopped" and s["step"] == 300 and s["env_steps_per_s"] == 20.0   # last row with fps
+    assert s["eta_s"] == 100 / 20.0
+    assert got[("sd-gt", 1)]["state"] == "stopped" and got[("sd-gt", 1)]["step"] == 0
+    rnd = got[("random", 0)]
+    assert rnd["state"] == "to extend" and rnd["step"] == 200 and rnd["left"] == 200 and rnd["eta_s"] is None
+    assert status["counts"] == {"finished": 1, "to extend": 1, "running": 1, "stopped": 2, "damaged": 0,
+                                "not started": len(runs) - 5}
+    # time left: each run at its own speed, else at its method's median (sd-gt seed 1 at 20),
+    # and a method that has measured none (random, the baselines, SD-approx) is counted apart
+    measured = {"dreamer", "sd-gt"}
+    assert abs(status["run_hours_left"] * 3600 - (200 / 10.0 + 100 / 20.0 + 400 / 20.0)) < 1e-6
+    assert status["runs_without_speed"] == sum(1 for run in runs if run.method not in measured)
     fits = study.mask_fits()
     assert len(status["mask_models"]) == len(fits) and not any(m["fitted"] for m in status["mask_models"])
 
@@ -49,14 +70,21 @@ def test_status_of_a_study_in_progress(tmp_path, capsys):
     lines = text.splitlines()
     assert lines[0].startswith("study smoke (") and "state" in lines[1] and "left" in lines[1]
     assert any("finished" in line and "9.5 @ 400" in line and "400 / 400" in line for line in lines)
-    assert any("stopped" in line and "300 / 400" in line and "0:00" in line for line in lines)
-    assert f"{len(runs)} runs: 1 finished, 1 running, 1 stopped" in text
-    assert f"mask models: 0 of {len(fits)} fitted" in text and "core-hours" in text
+    assert any("running" in line and "200 / 400" in line and line.rstrip().endswith("0:00") for line in lines)
+    assert any("to extend" in line and "6.5 @ 200" in line and line.rstrip().endswith("?") for line in lines)
+    assert f"{len(runs)} runs: 1 finished, 1 running, 2 stopped" in text and "1 to extend" in text
+    assert f"mask models: 0 of {len(fits)} fitted" in text and "run-hours" in text
+
+    # a log that does not parse before its last line: damaged, not silently empty
+    metrics = tmp_path / sd_gt0.dir / "metrics.jsonl"
+    metrics.write_text("{not json\n" + metrics.read_text())
+    assert next(x for x in study_status(study, tmp_path)["runs"]
+                if (x["method"], x["seed"]) == ("sd-gt", 0))["state"] == "damaged"
 
     out = tmp_path / "status.json"
     assert main(["status", "--profile", "smoke", "--root", str(tmp_path), "--json", str(out)]) == 0
-    assert "1 finished, 1 running, 1 stopped" in capsys.readouterr().out
-    assert json.loads(out.read_text())["counts"]["finished"] == 1
+    assert "1 finished, 1 running" in capsys.readouterr().out
+    assert json.loads(out.read_text())["counts"]["damaged"] == 1
 
 
 def test_status_of_an_unknown_profile_is_one_line(capsys):
