@@ -22,14 +22,14 @@ import time
 from pathlib import Path
 
 from analysis import paths
+from sd.agent.runlog import LOG_FILES, read_live_jsonl      # light: no torch at import
 
 STALE_S = 600.0
-LOGS = ("metrics.jsonl", "eval.jsonl", "train.log")
+LOGS = (*LOG_FILES, "train.log")         # what a run writes as it goes (train.log: train_shell)
 
 
 def _rows(path: Path) -> list[dict] | None:
     """A log's rows ([] when absent), None when it is damaged (a bad line before the last)."""
-    from sd.agent.runlog import read_live_jsonl       # light: no torch
     try:
         return read_live_jsonl(path) if path.exists() else []
     except ValueError:
@@ -65,7 +65,7 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
             "seed": run.seed, "dir": run.dir, "state": state, "step": step, "steps": steps,
             "left": left, "last_eval": ({"step": evals[-1]["step"], "return": evals[-1]["return_mean"]}
                                         if evals else None),
-            "env_steps_per_s": fps, "eta_s": (left / fps if fps else None) if left else 0.0}
+            "env_steps_per_s": fps, "eta_s": 0.0 if not left else left / fps if fps else None}
 
 
 STATES = ("finished", "to extend", "running", "stopped", "damaged", "not started")

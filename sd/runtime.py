@@ -50,28 +50,26 @@ def configure_process() -> dict:
 FAST_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
-def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> set[str]:
-    """The CPU's feature flags (empty where /proc/cpuinfo is not readable)."""
+def _cpuinfo_value(key: str, cpuinfo: str) -> str | None:
+    """The value of the first `key : value` line of /proc/cpuinfo, None where absent."""
     try:
         with open(cpuinfo) as f:
             for line in f:
-                if line.startswith("flags"):
-                    return set(line.partition(":")[2].split())
+                if line.startswith(key):
+                    return line.partition(":")[2].strip()
     except OSError:
         pass
-    return set()
+    return None
+
+
+def cpu_flags(cpuinfo: str = "/proc/cpuinfo") -> set[str]:
+    """The CPU's feature flags (empty where /proc/cpuinfo is not readable)."""
+    return set((_cpuinfo_value("flags", cpuinfo) or "").split())
 
 
 def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str | None:
     """The CPU's model name ("AMD EPYC", "Intel(R) Xeon(R) ..."), None where unknown."""
-    try:
-        with open(cpuinfo) as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.partition(":")[2].strip() or None
-    except OSError:
-        pass
-    return None
+    return _cpuinfo_value("model name", cpuinfo) or None
 
 
 def slow_bf16_warning(device: str, precision: str, flags: set[str] | None = None) -> str | None:

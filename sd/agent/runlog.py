@@ -153,6 +153,7 @@ def provenance(device: str, threads: int) -> dict:
             return None
 
     import torch
+    cpu = cpu_model()
     return {
         "git_commit": git("rev-parse", "HEAD"),
         "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
@@ -161,11 +162,11 @@ def provenance(device: str, threads: int) -> dict:
         "python": platform.python_version(),
         "device": device,
         "process": configure_process(),   # OMP_WAIT_POLICY, MUJOCO_GL, malloc tuning in force
-        "device_name": (torch.cuda.get_device_name() if device == "cuda" else cpu_model()
+        "device_name": (torch.cuda.get_device_name() if device == "cuda" else cpu
                         or platform.processor() or platform.machine()),
         # the machine's CPU either way: runs of one study may land on different machines, and
         # CPU numerics (AVX2 vs AVX-512 kernels) and speed differ between them
-        "cpu": {"model": cpu_model(), "fast_bf16": sorted(set(FAST_BF16_FLAGS) & cpu_flags())},
+        "cpu": {"model": cpu, "fast_bf16": sorted(set(FAST_BF16_FLAGS) & cpu_flags())},
         "torch_threads": threads,
         "hostname": socket.gethostname(),
         "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
