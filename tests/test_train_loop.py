@@ -231,6 +231,48 @@ def test_bench_agent_smoke(tmp_path, capsys):
     assert "s/update" in printed and "kernel floor" in printed
 
 
+def test_bench_agent_times_a_baseline_on_the_core(tmp_path, capsys):
+    """--method times that method's own update: TIA's two world models and adversary (its
+    losses in the update's metrics), sd-gt with masks in the batch."""
+    out = tmp_path / "bench.json"
+    assert main(["bench", "agent", "--sizes", "tiny", "--batch", "2x8", "--updates", "1",
+                 "--warmup", "0", "--threads", "1", "--method", "tia", "--json", str(out)]) == 0
+    (result,) = json.loads(out.read_text())
+    assert result["method"] == "tia" and result["s_per_update"] > 0
+    assert "method tia" in capsys.readouterr().out
+    from sd.agent.bench import method_agent
+    from sd.agent.config import make_config
+    spec, factory = method_agent("tia-star", make_config(size="tiny"))
+    assert spec.name == "tia-star" and spec.env == "clean" and factory.func.__name__ == "TIAAgent"
+    spec, _ = method_agent("sd-gt", make_config(size="tiny"))
+    assert spec.mask_source == "gt"
+
+
+def test_core_baselines_expose_name_hyper_and_build():
+    """Every baseline on the DreamerV3 core defines NAME, Hyper and build at the module level
+    of its train.py (what the bench and sd.agent.baseline read); TD-MPC2 does not."""
+    from sd.agent.baseline import core_baseline_names, load_core_baseline
+    assert core_baseline_names() == ["dreamerpro", "repo", "tia"]
+    for name in core_baseline_names():
+        got_name, hyper_cls, build = load_core_baseline(name)
+        assert got_name == name and callable(build) and hyper_cls() is not None
+
+
+@pytest.mark.parametrize("method,message", [
+    ("nope", "unknown method 'nope'; valid: as-input, dreamer"),
+    ("tdmpc2", "'tdmpc2' is not on the DreamerV3 core (time it with baselines/tdmpc2/bench.py)"),
+    ("tia", None),
+])
+def test_bench_agent_method_errors_are_one_line(method, message, capsys):
+    args = ["bench", "agent", "--sizes", "tiny", "--method", method, "--updates", "1"]
+    if message is None:     # a bad hyperparameter of a good baseline
+        args += ["--set", "baseline.nope=1"]
+        message = "unknown tia hyperparameter 'nope'"
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
 def test_kernel_recorder_replays_shapes_strides_and_dtypes():
     """What --kernel-floor replays has the recorded layout: transposed, expanded
     (zero-stride) and channels_last operands, argument lists and None."""

@@ -24,8 +24,11 @@ def load_method_module():
     return sys.modules[name]
 
 
+# What sd.agent.baseline.load_core_baseline reads (`sd bench agent --method repo`, tests).
+_repo = load_method_module()
+NAME, Hyper, build = _repo.NAME, _repo.Hyper, _repo.build
+
 if __name__ == "__main__":
     from sd.agent.baseline import main
 
-    repo = load_method_module()
-    sys.exit(main(repo.NAME, repo.Hyper, repo.build))
+    sys.exit(main(NAME, Hyper, build))

@@ -24,6 +24,7 @@ import dataclasses
 import json
 import sys
 import typing
+from pathlib import Path
 from typing import Callable
 
 from sd.errors import UserError, unknown
@@ -83,6 +84,53 @@ def resolve_hyper(name: str, hyper_cls, given: dict):
                             f"{type(current).__name__}") from None
         values[key] = value
     return dataclasses.replace(defaults, **values)
+
+
+BASELINES_DIR = Path(__file__).resolve().parents[2] / "baselines"
+
+
+def _train_module(folder: Path):
+    """A baseline folder's train.py as a module of its own name (baselines/ is no package;
+    importing it runs no training: that is under its `__main__`)."""
+    import importlib.util
+
+    module_name = f"baselines_{folder.name.replace('-', '_')}_train"
+    if module_name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(module_name, folder / "train.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[module_name] = module           # dataclasses look the module up by name
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[module_name]
+            raise
+    return sys.modules[module_name]
+
+
+def _is_core(module) -> bool:
+    return all(hasattr(module, attr) for attr in ("NAME", "Hyper", "build"))
+
+
+def core_baseline_names(baselines_dir: Path = BASELINES_DIR) -> list[str]:
+    """Baseline folders on this DreamerV3 core: a train.py defining NAME, Hyper and build."""
+    return sorted(f.parent.name for f in Path(baselines_dir).glob("*/train.py")
+                  if _is_core(_train_module(f.parent)))
+
+
+def load_core_baseline(name: str, baselines_dir: Path = BASELINES_DIR):
+    """(NAME, Hyper, build) of baselines/<name>/train.py, a baseline on this DreamerV3
+    core, which defines the three at module level. A folder without them (TD-MPC2: its own
+    agent, and its own bench.py) or without a train.py is a one-line error."""
+    folder = Path(baselines_dir) / name
+    module = _train_module(folder) if (folder / "train.py").is_file() else None
+    if module is None or not _is_core(module):
+        core = ", ".join(core_baseline_names(baselines_dir))
+        if module is not None:
+            own = f" (time it with baselines/{name}/bench.py)" if (folder / "bench.py").is_file() else ""
+            raise UserError(f"baseline {name!r} is not on the DreamerV3 core{own}; "
+                            f"core baselines: {core}")
+        raise UserError(f"unknown baseline on the DreamerV3 core {name!r}; valid: {core}")
+    return module.NAME, module.Hyper, module.build
 
 
 def main(name: str, hyper_cls, build: Callable, argv=None) -> int:

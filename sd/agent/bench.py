@@ -85,8 +85,10 @@ def _kernel_recorder():
     return KernelRecorder
 
 
-def random_batch(B: int, T: int, action_dim: int, seed: int = 0) -> dict:
-    """A replay-shaped batch of random data (uint8 64x64 images; is_first at t = 0)."""
+def random_batch(B: int, T: int, action_dim: int, seed: int = 0, masks: bool = False) -> dict:
+    """A replay-shaped batch of random data (uint8 64x64 images; is_first at t = 0); with
+    `masks`, also the ground-truth and mask-model masks (B, T, 64, 64) bool that SD's
+    methods read ("mask", "mask_fm"; ~20% of pixels relevant)."""
     import numpy as np
     rng = np.random.default_rng(seed)
     batch = dict(image=rng.integers(0, 256, (B, T, 64, 64, 3), dtype=np.uint8),
@@ -94,7 +96,37 @@ def random_batch(B: int, T: int, action_dim: int, seed: int = 0) -> dict:
                  reward=rng.normal(size=(B, T)).astype(np.float32),
                  is_first=np.zeros((B, T), bool), is_terminal=np.zeros((B, T), bool))
     batch["is_first"][:, 0] = True
+    if masks:
+        batch["mask"] = rng.random((B, T, 64, 64)) < 0.2
+        batch["mask_fm"] = rng.random((B, T, 64, 64)) < 0.2
     return batch
+
+
+def method_agent(method: str, cfg):
+    """(MethodSpec, agent factory) of `method` on this agent: a method of
+    configs/methods.yaml (dreamer, sd-gt, sd-approx@MODEL, ...) with the core Agent, or a
+    baseline on the DreamerV3 core (baselines/<name>/train.py: dreamerpro, repo, tia, and
+    their -star variants) with its own spec and agent, its hyperparameters at their
+    defaults plus `cfg.baseline`. Any other name is a one-line error naming both kinds."""
+    import dataclasses
+
+    from sd.agent.agent import Agent
+    from sd.agent.baseline import BASELINES_DIR, core_baseline_names, load_core_baseline, resolve_hyper
+    from sd.errors import UserError
+    from sd.methods import load_method
+
+    base = method.removesuffix("-star")
+    if not (BASELINES_DIR / base / "train.py").is_file():
+        try:
+            return load_method(method), Agent
+        except UserError as exc:
+            core = ", ".join(f"{n}[-star]" for n in core_baseline_names())
+            raise UserError(f"{exc}; or a baseline on the DreamerV3 core: {core}") from None
+    name, hyper_cls, build = load_core_baseline(base)
+    cfg.method = method
+    hyper = resolve_hyper(name, hyper_cls, cfg.baseline)
+    cfg.baseline = dataclasses.asdict(hyper)
+    return build(cfg, hyper)
 
 
 def _materialise(desc, device):
@@ -146,9 +178,12 @@ def run_bench(args) -> list[dict]:
     for size in sizes:
         if size not in SIZES:
             raise unknown("size", size, SIZES)
+    if args.updates > 0:                 # a bad method name: one line here, not in a subprocess
+        from sd.agent.config import make_config
+        method_agent(args.method, make_config(size=sizes[0], sets=args.sets))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    print(f"# sd bench agent  batch {args.batch}  host {platform.node()}  load {load:.2f}  "
-          f"cores {os.cpu_count()}", flush=True)
+    print(f"# sd bench agent  method {args.method}  batch {args.batch}  host {platform.node()}  "
+          f"load {load:.2f}  cores {os.cpu_count()}", flush=True)
     print(f"{'size':>5} {'prec':>5} {'s/update':>9} {'median':>8} {'cpu s':>7} {'wm s':>7} {'ac s':>7} "
           f"{'upd/s':>7} {'TFLOP':>7} {'%peak':>6} {'RSS GiB':>8}", flush=True)
     from sd.runtime import slow_bf16_warning
@@ -160,6 +195,7 @@ def run_bench(args) -> list[dict]:
         for precision in precisions:
             cmd = [sys.executable, "-m", "sd.agent.bench", json.dumps({
                 "size": size, "precision": precision, "batch": args.batch, "updates": args.updates,
+                "method": args.method,
                 "warmup": args.warmup, "threads": args.threads, "device": args.device,
                 "sets": args.sets, "kernel_floor": args.kernel_floor})]
             proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -229,9 +265,7 @@ def _one(spec: dict) -> dict:
 
     import torch
 
-    from sd.agent.agent import Agent
     from sd.agent.config import default_threads, make_config
-    from sd.methods import load_method
 
     threads = spec["threads"] or default_threads()
     torch.set_num_threads(threads)
@@ -241,8 +275,9 @@ def _one(spec: dict) -> dict:
             *spec["sets"]]
     cfg = make_config(size=spec["size"], sets=sets)
     action_dim = 6
-    agent = Agent(cfg.agent, load_method("dreamer"), action_dim, spec["device"], seed=0)
-    batch = random_batch(B, T, action_dim)
+    method, factory = method_agent(spec.get("method", "dreamer"), cfg)
+    agent = factory(cfg.agent, method, action_dim, spec["device"], 0)
+    batch = random_batch(B, T, action_dim, masks=method.mask_source != "none")
     for _ in range(spec["warmup"]):
         agent.update(batch)
     with _kernel_recorder()() as recorder:        # FLOPs, and the kernels the floor replays
@@ -260,7 +295,7 @@ def _one(spec: dict) -> dict:
     # replayed after the timing and the RSS reading: its tensors are not the update's
     floor = kernel_floor(recorder.calls, spec["device"]) if spec.get("kernel_floor") else {}
     return {"size": spec["size"], "precision": spec["precision"], "batch": spec["batch"],
-            "threads": threads, "s_per_update": mean, "median": statistics.median(times),
+            "method": method.name, "threads": threads, "s_per_update": mean, "median": statistics.median(times),
             "min": min(times), "times": times,
             # CPU seconds of this process: with 1 thread, robust to other processes' load
             "cpu_s_per_update": statistics.mean(cpu),

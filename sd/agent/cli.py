@@ -16,6 +16,10 @@ def register(sub, bench) -> None:
     b.add_argument("--sizes", default="tiny,xs,s",
                    help=f"comma-separated presets of {', '.join(SIZES)} (default: tiny,xs,s)")
     b.add_argument("--batch", default="16x64", help="BxT, e.g. 16x64")
+    b.add_argument("--method", default="dreamer",
+                   help="the method whose update is timed: a method of configs/methods.yaml "
+                        "(dreamer, sd-gt, ...) or a baseline on the DreamerV3 core "
+                        "(dreamerpro, repo, tia; -star for the clean env); default: dreamer")
     b.add_argument("--updates", type=int, default=5,
                    help="timed updates per size (after warm-up); 0 = no update timing")
     b.add_argument("--warmup", type=int, default=2)
