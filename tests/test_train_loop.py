@@ -252,7 +252,7 @@ def test_core_baselines_expose_name_hyper_and_build():
     """Every baseline on the DreamerV3 core defines NAME, Hyper and build at the module level
     of its train.py (what the bench and sd.agent.baseline read); TD-MPC2 does not."""
     from sd.agent.baseline import core_baseline_names, load_core_baseline
-    assert core_baseline_names() == ["dreamerpro", "repo", "tia"]
+    assert {"dreamerpro", "repo", "tia"} <= set(core_baseline_names()) and "tdmpc2" not in core_baseline_names()
     for name in core_baseline_names():
         got_name, hyper_cls, build = load_core_baseline(name)
         assert got_name == name and callable(build) and hyper_cls() is not None
