@@ -23,10 +23,10 @@ import argparse
 import dataclasses
 import json
 import sys
-import typing
-from pathlib import Path
 from typing import Callable
 
+from sd.agent.core_baselines import (BASELINES_DIR, core_baseline_names,  # noqa: F401 (re-exported)
+                                     load_core_baseline, resolve_hyper)
 from sd.errors import UserError, unknown
 from sd.methods import MethodSpec, check_method
 
@@ -47,90 +47,6 @@ def baseline_spec(method: str, name: str, description: str, **fields) -> MethodS
                   head_stop_grad=True, selective_l2=False, relevance="default")
     values.update(fields)
     return check_method(MethodSpec(name=method, description=description, **values))
-
-
-def resolve_hyper(name: str, hyper_cls, given: dict):
-    """The baseline's hyperparameters from `cfg.baseline` (unknown names are a one-line
-    error naming the valid ones; values are coerced to the declared field's type)."""
-    known = {f.name: f for f in dataclasses.fields(hyper_cls)}
-    hints = typing.get_type_hints(hyper_cls)
-    defaults = hyper_cls()
-    values = {}
-    for key, value in (given or {}).items():
-        if key not in known:
-            raise unknown(f"{name} hyperparameter", key, sorted(known))
-        current = getattr(defaults, key)
-        if current is None:               # e.g. `float | None = None`: the declared type
-            kinds = [t for t in typing.get_args(hints[key]) or (hints[key],) if t is not type(None)]
-            if value is None or not kinds or kinds[0] not in (bool, int, float, str):
-                values[key] = value
-                continue
-            current = kinds[0]()
-        try:
-            if isinstance(current, bool):
-                if isinstance(value, str):
-                    if value.lower() not in ("true", "false"):
-                        raise ValueError
-                    value = value.lower() == "true"
-                value = bool(value)
-            elif isinstance(current, int):
-                if isinstance(value, float) and not value.is_integer():
-                    raise ValueError
-                value = int(value)
-            elif isinstance(current, float):
-                value = float(value)
-        except (TypeError, ValueError):
-            raise UserError(f"{name} hyperparameter {key}={value!r} is not a valid "
-                            f"{type(current).__name__}") from None
-        values[key] = value
-    return dataclasses.replace(defaults, **values)
-
-
-BASELINES_DIR = Path(__file__).resolve().parents[2] / "baselines"
-
-
-def _train_module(folder: Path):
-    """A baseline folder's train.py as a module of its own name (baselines/ is no package;
-    importing it runs no training: that is under its `__main__`)."""
-    import importlib.util
-
-    module_name = f"baselines_{folder.name.replace('-', '_')}_train"
-    if module_name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(module_name, folder / "train.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[module_name] = module           # dataclasses look the module up by name
-        try:
-            spec.loader.exec_module(module)
-        except BaseException:
-            del sys.modules[module_name]
-            raise
-    return sys.modules[module_name]
-
-
-def _is_core(module) -> bool:
-    return all(hasattr(module, attr) for attr in ("NAME", "Hyper", "build"))
-
-
-def core_baseline_names(baselines_dir: Path = BASELINES_DIR) -> list[str]:
-    """Baseline folders on this DreamerV3 core: a train.py defining NAME, Hyper and build."""
-    return sorted(f.parent.name for f in Path(baselines_dir).glob("*/train.py")
-                  if _is_core(_train_module(f.parent)))
-
-
-def load_core_baseline(name: str, baselines_dir: Path = BASELINES_DIR):
-    """(NAME, Hyper, build) of baselines/<name>/train.py, a baseline on this DreamerV3
-    core, which defines the three at module level. A folder without them (TD-MPC2: its own
-    agent, and its own bench.py) or without a train.py is a one-line error."""
-    folder = Path(baselines_dir) / name
-    module = _train_module(folder) if (folder / "train.py").is_file() else None
-    if module is None or not _is_core(module):
-        core = ", ".join(core_baseline_names(baselines_dir))
-        if module is not None:
-            own = f" (time it with baselines/{name}/bench.py)" if (folder / "bench.py").is_file() else ""
-            raise UserError(f"baseline {name!r} is not on the DreamerV3 core{own}; "
-                            f"core baselines: {core}")
-        raise UserError(f"unknown baseline on the DreamerV3 core {name!r}; valid: {core}")
-    return module.NAME, module.Hyper, module.build
 
 
 def main(name: str, hyper_cls, build: Callable, argv=None) -> int:

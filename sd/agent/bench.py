@@ -111,7 +111,7 @@ def method_agent(method: str, cfg):
     import dataclasses
 
     from sd.agent.agent import Agent
-    from sd.agent.baseline import BASELINES_DIR, core_baseline_names, load_core_baseline, resolve_hyper
+    from sd.agent.core_baselines import BASELINES_DIR, core_baseline_names, load_core_baseline, resolve_hyper
     from sd.errors import UserError
     from sd.methods import load_method
 
