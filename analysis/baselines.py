@@ -20,9 +20,9 @@ from pathlib import Path
 
 import yaml
 
+from sd.agent.core_baselines import BASELINES_DIR  # noqa: F401 (the one definition; re-exported)
 from sd.errors import UserError
 
-BASELINES_DIR = Path(__file__).resolve().parent.parent / "baselines"
 META_FILE = "baseline.yaml"
 _KEYS = {"suites", "methods"}
 _METHOD_KEYS = {"label", "tex"}

@@ -21,14 +21,13 @@ from pathlib import Path
 import yaml
 
 from analysis import paths
-from analysis.baselines import META_FILE, baseline_methods
+from analysis.baselines import BASELINES_DIR, META_FILE, baseline_methods
 from sd.errors import UserError, unknown
 from sd.masks.base import FITTED_KINDS, MaskSpec, parse_spec
 
 REPO = Path(__file__).resolve().parent.parent
 PROFILES_DIR = REPO / "configs" / "study"
 SCHEMA = REPO / "workflow" / "schemas" / "study.schema.yaml"
-BASELINES_DIR = REPO / "baselines"
 DEFAULT_PROFILE = "quick"
 # Mask models `sd masks fit --model` knows (the MODEL of a MODEL-N spec).
 FIT_MODELS = FITTED_KINDS

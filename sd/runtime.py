@@ -16,6 +16,9 @@ user has not chosen otherwise:
     glibc malloc tuning (sd.malloc; SD_MALLOC_TUNE=0 leaves glibc's defaults)
         large freed blocks are reused instead of page-faulted afresh every update (1.13x at
         size S); takes effect whenever it is called.
+
+Also here: `load_file_module`, how code under baselines/ (folders, not a package) is loaded
+by path, by the suite and by the baselines' own scripts.
 """
 from __future__ import annotations
 
@@ -23,6 +26,24 @@ import os
 import sys
 
 _applied: dict | None = None
+
+
+def load_file_module(name: str, path):
+    """The Python file `path` imported as module `name` (once; sys.modules holds it under
+    that name, which dataclasses and pickle look modules up by). A file that fails to
+    import leaves no half-made module behind."""
+    import importlib.util
+
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    return sys.modules[name]
 
 
 def configure_process() -> dict:

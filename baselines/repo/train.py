@@ -5,27 +5,17 @@ one) on the suite's DreamerV3 core: the flags, run folder, evaluation and resume
     .venv/bin/python baselines/repo/train.py --task dmc/cheetah-run --method repo \
         --steps 1000000 --out runs/repo-cheetah [--set baseline.target_kl=3.0] [--config run.yaml]
 """
-import importlib.util
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))          # the suite's root (sd, analysis)
 
-
-def load_method_module():
-    """baselines/ is not a package: load repo.py under a name no installed package has."""
-    name = "baselines_repo_method"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, HERE / "repo.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module                 # dataclasses look the module up by name
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
+from sd.runtime import load_file_module  # noqa: E402
 
 # What sd.agent.baseline.load_core_baseline reads (`sd bench agent --method repo`, tests).
-_repo = load_method_module()
+# baselines/ is not a package: repo.py under a name no installed package has.
+_repo = load_file_module("baselines_repo_method", HERE / "repo.py")
 NAME, Hyper, build = _repo.NAME, _repo.Hyper, _repo.build
 
 if __name__ == "__main__":

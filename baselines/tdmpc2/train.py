@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -30,16 +29,9 @@ DESCRIPTION = ("TD-MPC2 from pixels (Hansen et al., ICLR 2024): implicit world m
 def load_module(name: str):
     """tdmpc2.py / tdmpc2_loop.py of this folder by path (baselines/ is not a package, and
     putting the folder on sys.path would expose its `train` to other imports)."""
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, HERE / f"{name}.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        try:
-            spec.loader.exec_module(module)
-        except BaseException:
-            del sys.modules[name]
-            raise
-    return sys.modules[name]
+    from sd.runtime import load_file_module
+
+    return load_file_module(name, HERE / f"{name}.py")
 
 
 def main(argv=None) -> int:

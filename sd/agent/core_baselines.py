@@ -4,7 +4,6 @@ re-exports these for baseline scripts)."""
 from __future__ import annotations
 
 import dataclasses
-import sys
 import typing
 from pathlib import Path
 
@@ -54,19 +53,9 @@ BASELINES_DIR = Path(__file__).resolve().parents[2] / "baselines"
 def _train_module(folder: Path):
     """A baseline folder's train.py as a module of its own name (baselines/ is no package;
     importing it runs no training: that is under its `__main__`)."""
-    import importlib.util
+    from sd.runtime import load_file_module
 
-    module_name = f"baselines_{folder.name.replace('-', '_')}_train"
-    if module_name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(module_name, folder / "train.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[module_name] = module           # dataclasses look the module up by name
-        try:
-            spec.loader.exec_module(module)
-        except BaseException:
-            del sys.modules[module_name]
-            raise
-    return sys.modules[module_name]
+    return load_file_module(f"baselines_{folder.name.replace('-', '_')}_train", folder / "train.py")
 
 
 def _is_core(module) -> bool:
