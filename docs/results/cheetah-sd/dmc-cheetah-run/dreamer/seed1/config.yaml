@@ -5,7 +5,7 @@ steps: 80000
 out: results/cheetah-sd/runs/dmc-cheetah-run/dreamer/seed1
 size: cpu
 device: cpu
-threads: 1
+threads: 2
 train_ratio: 64.0
 prefill: 2500
 replay_capacity: 1000000
@@ -19,6 +19,7 @@ ckpt_every: 4000
 keep_checkpoint: true
 action_repeat: 2
 render_quality: fast
+videos: null
 episode_limit: 0
 mask_model: null
 mask_model_digest: null
@@ -123,4 +124,4 @@ derived:
   discount: 0.996996996996997
   action_dim: 6
   updates_per_env_step: 0.0625
-  torch_threads: 1
+  torch_threads: 2
