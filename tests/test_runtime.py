@@ -8,6 +8,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 SETTINGS = ("OMP_WAIT_POLICY", "MUJOCO_GL", "PYOPENGL_PLATFORM", "SD_MALLOC_TUNE")
 
 
@@ -101,3 +103,25 @@ def test_bench_peak_follows_the_cpu_flags():
     assert peak_flops("cpu", "bf16", 1, zen3) == peak_flops("cpu", "fp32", 1, zen3)   # emulated
     assert peak_flops("cpu", "fp32", 2, zen3) == 2 * peak_flops("cpu", "fp32", 1, zen3)
     assert peak_flops("cuda", "fp32", 1, zen3) is None
+
+
+def test_load_file_module_loads_once_and_leaves_nothing_behind_on_failure(tmp_path):
+    import sys
+
+    from sd.runtime import load_file_module
+
+    good = tmp_path / "good.py"
+    good.write_text("import dataclasses\n\n@dataclasses.dataclass\nclass Hyper:\n    x: int = 3\n")
+    module = load_file_module("sd_test_good_file", good)
+    try:
+        assert module.Hyper().x == 3                      # dataclasses found their module
+        good.write_text("raise RuntimeError('not run again')\n")
+        assert load_file_module("sd_test_good_file", good) is module
+    finally:
+        del sys.modules["sd_test_good_file"]
+
+    bad = tmp_path / "bad.py"
+    bad.write_text("raise ValueError('broken file')\n")
+    with pytest.raises(ValueError, match="broken file"):
+        load_file_module("sd_test_bad_file", bad)
+    assert "sd_test_bad_file" not in sys.modules
