@@ -20,9 +20,12 @@ from pathlib import Path
 
 import yaml
 
-from sd.agent.core_baselines import BASELINES_DIR  # noqa: F401 (the one definition; re-exported)
 from sd.errors import UserError
 
+# The baselines/ beside this analysis/ (the workflow's own), not the one beside the installed
+# `sd` package (sd.agent.core_baselines.BASELINES_DIR): a copy of the workflow, as the
+# pipeline tests make with a throwaway baseline in it, reads its own folders.
+BASELINES_DIR = Path(__file__).resolve().parent.parent / "baselines"
 META_FILE = "baseline.yaml"
 _KEYS = {"suites", "methods"}
 _METHOD_KEYS = {"label", "tex"}
