@@ -251,7 +251,7 @@ def test_bench_agent_times_a_baseline_on_the_core(tmp_path, capsys):
 def test_core_baselines_expose_name_hyper_and_build():
     """Every baseline on the DreamerV3 core defines NAME, Hyper and build at the module level
     of its train.py (what the bench and sd.agent.baseline read); TD-MPC2 does not."""
-    from sd.agent.baseline import core_baseline_names, load_core_baseline
+    from sd.agent.core_baselines import core_baseline_names, load_core_baseline
     assert {"dreamerpro", "repo", "tia"} <= set(core_baseline_names()) and "tdmpc2" not in core_baseline_names()
     for name in core_baseline_names():
         got_name, hyper_cls, build = load_core_baseline(name)

@@ -13,7 +13,7 @@ sys.path.insert(0, str(HERE.parents[1]))          # the suite's root (sd, analys
 
 from sd.runtime import load_file_module  # noqa: E402
 
-# What sd.agent.baseline.load_core_baseline reads (`sd bench agent --method repo`, tests).
+# What sd.agent.core_baselines.load_core_baseline reads (`sd bench agent --method repo`, tests).
 # baselines/ is not a package: repo.py under a name no installed package has.
 _repo = load_file_module("baselines_repo_method", HERE / "repo.py")
 NAME, Hyper, build = _repo.NAME, _repo.Hyper, _repo.build

@@ -20,13 +20,11 @@ and it runs as `python baselines/dreamerpro/train.py --task dmc/cheetah-run --st
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from typing import Callable
 
-from sd.agent.core_baselines import (BASELINES_DIR, core_baseline_names,  # noqa: F401 (re-exported)
-                                     load_core_baseline, resolve_hyper)
+from sd.agent.core_baselines import build_core_baseline, resolve_hyper  # noqa: F401 (resolve_hyper: for baseline code)
 from sd.errors import UserError, unknown
 from sd.methods import MethodSpec, check_method
 
@@ -66,9 +64,7 @@ def main(name: str, hyper_cls, build: Callable, argv=None) -> int:
     try:
         configure_process()
         cfg = config_from_args(args, default_method=name)
-        hyper = resolve_hyper(name, hyper_cls, cfg.baseline)
-        cfg.baseline = dataclasses.asdict(hyper)
-        spec, agent_factory = build(cfg, hyper)
+        spec, agent_factory = build_core_baseline(name, hyper_cls, build, cfg)
         summary = train(cfg, spec=spec, agent_factory=agent_factory)
     except UserError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)

@@ -108,10 +108,9 @@ def method_agent(method: str, cfg):
     baseline on the DreamerV3 core (baselines/<name>/train.py: dreamerpro, repo, tia, and
     their -star variants) with its own spec and agent, its hyperparameters at their
     defaults plus `cfg.baseline`. Any other name is a one-line error naming both kinds."""
-    import dataclasses
-
     from sd.agent.agent import Agent
-    from sd.agent.core_baselines import BASELINES_DIR, core_baseline_names, load_core_baseline, resolve_hyper
+    from sd.agent.core_baselines import (BASELINES_DIR, build_core_baseline, core_baseline_names,
+                                         load_core_baseline)
     from sd.errors import UserError
     from sd.methods import load_method
 
@@ -122,11 +121,8 @@ def method_agent(method: str, cfg):
         except UserError as exc:
             core = ", ".join(f"{n}[-star]" for n in core_baseline_names())
             raise UserError(f"{exc}; or a baseline on the DreamerV3 core: {core}") from None
-    name, hyper_cls, build = load_core_baseline(base)
     cfg.method = method
-    hyper = resolve_hyper(name, hyper_cls, cfg.baseline)
-    cfg.baseline = dataclasses.asdict(hyper)
-    return build(cfg, hyper)
+    return build_core_baseline(*load_core_baseline(base), cfg)
 
 
 def _materialise(desc, device):

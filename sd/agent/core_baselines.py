@@ -1,6 +1,6 @@
 """Loading the baselines on the DreamerV3 core (baselines/<name>/train.py) and resolving
-their hyperparameters; no import of the CLI, so `sd bench agent` can use it (sd.agent.baseline
-re-exports these for baseline scripts)."""
+their hyperparameters; no import of the CLI, so `sd bench agent` and the baselines' own
+`main` (sd.agent.baseline) build a baseline the same way, through `build_core_baseline`."""
 from __future__ import annotations
 
 import dataclasses
@@ -45,6 +45,15 @@ def resolve_hyper(name: str, hyper_cls, given: dict):
                             f"{type(current).__name__}") from None
         values[key] = value
     return dataclasses.replace(defaults, **values)
+
+
+def build_core_baseline(name: str, hyper_cls, build, cfg):
+    """(MethodSpec, agent factory) of a core baseline for `cfg`: its hyperparameters are its
+    defaults plus `cfg.baseline`, written back to `cfg.baseline` in full (so config.yaml
+    records every value, and a resume with other values is refused)."""
+    hyper = resolve_hyper(name, hyper_cls, cfg.baseline)
+    cfg.baseline = dataclasses.asdict(hyper)
+    return build(cfg, hyper)
 
 
 BASELINES_DIR = Path(__file__).resolve().parents[2] / "baselines"
