@@ -16,7 +16,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from sd.errors import UserError, unknown
+from sd.errors import RunStopped, UserError, unknown
 
 # Modules that expose `register(sub, bench)`: `sub` is the top-level subparsers action,
 # `bench` the subparsers of `sd bench`. A module that is absent is skipped.
@@ -239,6 +239,9 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"sd: error: {exc}", file=sys.stderr)
         return 2
+    except RunStopped as exc:
+        print(f"sd: {exc}", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print("sd: interrupted", file=sys.stderr)
         return 130

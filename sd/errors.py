@@ -11,3 +11,24 @@ def unknown(kind: str, value, choices) -> UserError:
     """`unknown("task", "dmc/foo", TASKS)` -> UserError("unknown task 'dmc/foo'; valid: ...")."""
     choices = sorted(choices)
     return UserError(f"unknown {kind} {value!r}; valid: {', '.join(map(str, choices))}")
+
+
+class RunStopped(Exception):
+    """A training run stopped on request (SIGTERM, or a first Ctrl-C) at an episode end,
+    after writing its checkpoint: not a failure of the run, but not a finished run either,
+    so entry points print the message as one line and exit with 128 + the signal number
+    (the shell's code for a process ended by that signal; Snakemake and SLURM see a job
+    that did not finish, and the rerun resumes)."""
+
+    def __init__(self, signum: int, step: int, saved: bool):
+        import signal
+
+        self.signum, self.step, self.saved = signum, step, saved
+        name = signal.Signals(signum).name
+        what = ("checkpoint written; rerun the same command to resume" if saved
+                else "nothing to save yet; a rerun starts over")
+        super().__init__(f"stopped by {name} at env step {step:,} ({what})")
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum

@@ -1,7 +1,8 @@
 """`sd train` end to end on the real environments (tiny model, fast render, short
 episodes): the run-folder contract, user errors, kill -9 + resume giving the same logs as
 an uninterrupted run (which also shows determinism, here with a random mask corruption),
-and refusing foreign, corrupt or pickled checkpoints."""
+a stop on SIGTERM at an episode end that resumes the same way, and refusing foreign,
+corrupt or pickled checkpoints."""
 import json
 import os
 import signal
@@ -14,7 +15,8 @@ import torch
 import yaml
 
 from sd.agent.checkpoint import CKPT_VERSION
-from sd.agent.run import KILL_AT_STEP_ENV
+from sd.agent.run import KILL_AT_STEP_ENV, TERM_AT_STEP_ENV
+from sd.agent.train import StopRequest
 from sd.cli import main
 from tests.helpers import rows
 
@@ -145,6 +147,39 @@ def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys, long_timeout):
     # the finished run's model file is plain data too
     final = torch.load(crashed / "ckpt" / "final.pt", map_location="cpu", weights_only=True)
     assert final["version"] == CKPT_VERSION and final["modules"]
+
+
+def test_stop_request_records_the_signal_and_a_second_ctrl_c_stops_at_once():
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    with StopRequest() as stop:
+        assert stop.signum is None
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.signum == signal.SIGTERM           # recorded, the process lives on
+        os.kill(os.getpid(), signal.SIGTERM)           # SLURM may repeat it: still a stop request
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)        # Ctrl-C after a stop request: now
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
+@pytest.mark.slow
+def test_sigterm_stops_at_the_episode_end_with_a_checkpoint_and_resumes_exactly(tmp_path, long_timeout):
+    # Episodes are 100 env steps and no regular checkpoint falls in the run (--ckpt-every
+    # 1000): the one at 200 exists only because SIGTERM came mid-episode, at step 150.
+    extra = ["--eval-every", "200", "--ckpt-every", "1000"]
+    ref, stopped = tmp_path / "ref", tmp_path / "stopped"
+    assert main(train_args(ref, 300, extra=extra)) == 0
+    env = {**os.environ, "OMP_NUM_THREADS": "1", TERM_AT_STEP_ENV: "150"}
+    proc = subprocess.run([sys.executable, "-m", "sd.cli", *train_args(stopped, 300, extra=extra)],
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, timeout=long_timeout)
+    err = proc.stderr.decode()
+    assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+    assert "Traceback" not in err
+    assert "sd: stopped by SIGTERM at env step 200 (checkpoint written; rerun the same command" in err
+    ckpt = torch.load(stopped / "ckpt" / "latest.pt", map_location="cpu", weights_only=True)
+    assert ckpt["counters"]["step"] == 200 and not (stopped / "done").exists()
+    assert main(train_args(stopped, 300, extra=extra)) == 0                 # resume and finish
+    assert strip_timing(rows(stopped / "metrics.jsonl")) == strip_timing(rows(ref / "metrics.jsonl"))
+    assert rows(stopped / "eval.jsonl") == rows(ref / "eval.jsonl")
 
 
 class _RunsCode:

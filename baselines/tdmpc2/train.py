@@ -37,7 +37,7 @@ def load_module(name: str):
 def main(argv=None) -> int:
     from sd.agent.baseline import baseline_spec, method_names
     from sd.agent.cli import add_train_arguments, config_from_args
-    from sd.errors import UserError
+    from sd.errors import RunStopped, UserError
     from sd.runtime import configure_process
 
     parser = argparse.ArgumentParser(
@@ -62,6 +62,9 @@ def main(argv=None) -> int:
     except UserError as exc:
         print(f"{NAME}: error: {exc}", file=sys.stderr)
         return 2
+    except RunStopped as exc:
+        print(f"{NAME}: {exc}", file=sys.stderr)
+        return exc.exit_code
     print(json.dumps(summary))
     return 0
 

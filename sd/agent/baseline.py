@@ -25,7 +25,7 @@ import sys
 from typing import Callable
 
 from sd.agent.core_baselines import build_core_baseline, resolve_hyper  # noqa: F401 (resolve_hyper: for baseline code)
-from sd.errors import UserError, unknown
+from sd.errors import RunStopped, UserError, unknown
 from sd.methods import MethodSpec, check_method
 
 
@@ -69,5 +69,8 @@ def main(name: str, hyper_cls, build: Callable, argv=None) -> int:
     except UserError as exc:
         print(f"{name}: error: {exc}", file=sys.stderr)
         return 2
+    except RunStopped as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return exc.exit_code
     print(json.dumps(summary))
     return 0

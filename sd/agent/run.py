@@ -45,6 +45,9 @@ from sd.viz import grid, save_png
 # when the checkpoint due at or after this env step would be written, so a kill/resume test
 # stops the run at a known point instead of racing it.
 KILL_AT_STEP_ENV = "SD_TEST_KILL_AT_STEP"
+# Test hook: a run whose environment sets this sends itself SIGTERM (what SLURM or `kill`
+# send) once it reaches this env step, mid-episode, to test the stop at the episode's end.
+TERM_AT_STEP_ENV = "SD_TEST_TERM_AT_STEP"
 # test envs evaluated in lockstep when RunConfig.eval_envs is 0 (BENCHMARKS.md)
 DEFAULT_EVAL_ENVS = 5
 
@@ -214,6 +217,7 @@ class Run:
         self.start_time = time.time()
         self.interval = {"time": time.time(), "step": c.step, "updates": c.updates}
         self.bar = _progress(cfg, c.step)
+        self._term_at = int(os.environ.get(TERM_AT_STEP_ENV) or 0) or None   # test hook
 
     def _restore(self, ckpt: dict) -> None:
         self.agent.load_full_state(ckpt["agent"])
@@ -301,6 +305,9 @@ class Run:
     def progress(self, steps: int) -> None:
         if self.bar is not None:
             self.bar.update(steps)
+        if self._term_at is not None and self.counters.step >= self._term_at:
+            self._term_at = None
+            os.kill(os.getpid(), signal.SIGTERM)          # test hook, see TERM_AT_STEP_ENV
 
     def evaluate(self) -> None:
         """cfg.eval_episodes episodes on test-split envs, cfg.eval_envs of them in lockstep

@@ -2,10 +2,19 @@
 Run (sd.agent.run: fresh, or restored from its checkpoint) and runs `run_loop` on it: env
 interaction, updates at the train ratio, periodic evaluation, logging, checkpoints, and the
 `done` marker. The run folder and exact resume: sd.agent.run.
+
+Stopping a run on purpose (SLURM preemption, the end of a machine lease, Ctrl-C): SIGTERM
+or a first SIGINT asks the loop to stop at the next episode end, where it writes a
+checkpoint and raises RunStopped, so at most one episode's work is lost instead of up to
+`ckpt_every` env steps; the rerun resumes exactly. A second Ctrl-C stops at once, as it
+would without this.
 """
 from __future__ import annotations
 
 import json
+import signal
+import sys
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +23,7 @@ import yaml
 from sd.agent.agent import Agent
 from sd.agent.config import RESUMABLE_CHANGES, RunConfig, to_dict
 from sd.agent.run import Run, config_changes, default_obs_hook_factory
-from sd.errors import UserError
+from sd.errors import RunStopped, UserError
 from sd.methods import MethodSpec
 from sd.runtime import configure_process
 
@@ -54,35 +63,39 @@ def run_loop(run: "Run") -> dict:
     cfg, c, clock, replay = run.cfg, run.counters, run.clocks, run.replay
     episode = None
     try:
-        while c.step < cfg.steps:
-            if episode is None:                        # between episodes: evaluate, save, reset
-                if clock["eval"](c.step):
-                    run.evaluate()
-                if c.step > 0 and clock["ckpt"](c.step):
-                    run.save_checkpoint()
-                episode = run.start_episode()
-            if c.step < cfg.prefill:                   # uniform random actions first
-                action = run.np_rng.uniform(-1, 1, run.action_dim).astype(np.float32)
-            else:
-                action, episode.state = run.act(episode)
-                episode.acted = True
-            replay.add(run.transition(episode.obs, action, episode.reward, first=episode.first))
-            episode.obs, episode.reward, last, terminal = run.driver.step(action)
-            episode.first = False
-            c.step += cfg.action_repeat
-            c.decisions += 1
-            run.progress(cfg.action_repeat)
-            if last:
-                replay.add(run.transition(episode.obs, np.zeros(run.action_dim, np.float32),
-                                          episode.reward, last=True, terminal=terminal))
-                run.ep_stats.add({"return": run.driver.episode_return,
-                                  "length": run.driver.episode_length})
-                episode = None
-            for _ in range(run.updates_due()):
-                run.averager.add(run.update())
-                c.updates += 1
-            if clock["log"](c.step):
-                run.write_log_row()
+        with StopRequest() as stop:
+            while c.step < cfg.steps:
+                if episode is None:                    # between episodes: evaluate, save, reset
+                    if clock["eval"](c.step):
+                        run.evaluate()
+                    saved = c.step > 0 and clock["ckpt"](c.step)
+                    if saved or (stop.signum and c.step > 0):
+                        run.save_checkpoint()
+                    if stop.signum:
+                        raise RunStopped(stop.signum, c.step, saved=c.step > 0)
+                    episode = run.start_episode()
+                if c.step < cfg.prefill:               # uniform random actions first
+                    action = run.np_rng.uniform(-1, 1, run.action_dim).astype(np.float32)
+                else:
+                    action, episode.state = run.act(episode)
+                    episode.acted = True
+                replay.add(run.transition(episode.obs, action, episode.reward, first=episode.first))
+                episode.obs, episode.reward, last, terminal = run.driver.step(action)
+                episode.first = False
+                c.step += cfg.action_repeat
+                c.decisions += 1
+                run.progress(cfg.action_repeat)
+                if last:
+                    replay.add(run.transition(episode.obs, np.zeros(run.action_dim, np.float32),
+                                              episode.reward, last=True, terminal=terminal))
+                    run.ep_stats.add({"return": run.driver.episode_return,
+                                      "length": run.driver.episode_length})
+                    episode = None
+                for _ in range(run.updates_due()):
+                    run.averager.add(run.update())
+                    c.updates += 1
+                if clock["log"](c.step):
+                    run.write_log_row()
         if c.last_eval_step != c.step:                 # the final evaluation and log row
             run.evaluate()
         if c.last_log_step != c.step:
@@ -91,6 +104,38 @@ def run_loop(run: "Run") -> dict:
     finally:
         run.close()
 
+
+
+class StopRequest:
+    """While the loop runs: SIGTERM or a first SIGINT only records `signum`, which the loop
+    reads at the next episode end; a SIGINT after that raises KeyboardInterrupt (stop now).
+    Handlers are installed only in the main thread (Python allows no other) and put back
+    on exit, so a run inside a larger program leaves its handlers as they were."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._previous: dict = {}
+
+    def _handle(self, signum, frame):
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        if self.signum is None:
+            print(f"\n{signal.Signals(signum).name}: stopping at the end of this episode, after a "
+                  f"checkpoint (Ctrl-C again to stop now)", file=sys.stderr, flush=True)
+        self.signum = self.signum or signum
+
+    def __enter__(self) -> "StopRequest":
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        return False
 
 
 def finished_run(out: Path, cfg: RunConfig) -> dict | None:
