@@ -146,14 +146,14 @@ def test_evaluation_time_is_not_training_time_on_the_progress_bar():
 
     from tqdm import tqdm
 
-    from sd.agent.run import _eval_progress
+    from sd.agent.progress import EvalProgress
 
     cfg = make_config(size="tiny", eval_episodes=3)
     stream = io.StringIO()
     train_bar = tqdm(total=100, file=stream, mininterval=0)
     train_bar.update(10)
     start, last_print = train_bar.start_t, train_bar.last_print_t
-    with _eval_progress(cfg, 10, train_bar) as progress:
+    with EvalProgress(cfg, 10, train_bar) as progress:
         assert cfg.progress
         time.sleep(0.3)                              # an evaluation that takes a while
         progress([5.0])

@@ -33,6 +33,7 @@ from sd.agent.agent import Agent, to_torch
 from sd.agent.checkpoint import CKPT_VERSION, global_rng_state, load_checkpoint, set_global_rng_state
 from sd.agent.config import RESUMABLE_CHANGES, RunConfig, config_differences, default_threads, flatten, to_dict
 from sd.agent.driver import Driver, episode_seed, evaluate, make_env
+from sd.agent.progress import EvalProgress, training_bar
 from sd.agent.replay import Replay
 from sd.agent.runlog import Averager, RunLog, provenance
 from sd.atomic import atomic_write, atomic_write_text
@@ -216,7 +217,7 @@ class Run:
         _drop_qualitative(out / "qual", after=c.step if ckpt else -1)   # as the logs are cut
         self.start_time = time.time()
         self.interval = {"time": time.time(), "step": c.step, "updates": c.updates}
-        self.bar = _progress(cfg, c.step)
+        self.bar = training_bar(cfg, c.step)
         self._term_at = int(os.environ.get(TERM_AT_STEP_ENV) or 0) or None   # test hook
 
     def _restore(self, ckpt: dict) -> None:
@@ -320,7 +321,7 @@ class Run:
                                                 self.obs_hook, cfg.episode_limit, episode_hook_state=True))
         seeds = [episode_seed(cfg.seed, "eval", c.evals, e) for e in range(cfg.eval_episodes)]
         gen = torch.Generator(self.agent.device).manual_seed(episode_seed(cfg.seed, "eval", c.evals, 1_000_000))
-        with _eval_progress(cfg, c.step, self.bar) as progress:
+        with EvalProgress(cfg, c.step, self.bar) as progress:
             result = evaluate(self.agent, self.eval_drivers, cfg.eval_episodes, seeds,
                               self.eval_mode or cfg.eval_policy, gen, progress)
         self.log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
@@ -402,54 +403,6 @@ def _drop_qualitative(folder: Path, after: int) -> None:
     for png in folder.glob("step*.png"):
         if png.stem[4:].isdigit() and int(png.stem[4:]) > after:
             png.unlink()
-
-
-def _progress(cfg: RunConfig, initial: int):
-    if not cfg.progress:
-        return None
-    import sys
-    from tqdm import tqdm
-
-    tty = sys.stderr.isatty()
-    return tqdm(total=cfg.steps, initial=initial, unit="step", dynamic_ncols=True,
-                mininterval=1.0 if tty else 60.0, desc=f"{cfg.method} {cfg.task} s{cfg.seed}")
-
-
-class _eval_progress:
-    """While an evaluation runs: a second bar (episodes done / total, returns so far) under
-    the training bar; afterwards the training bar's clock skips the evaluation, so its rate
-    and ETA count training steps only."""
-
-    def __init__(self, cfg: RunConfig, step: int, train_bar):
-        self.cfg, self.step, self.train_bar, self.bar = cfg, step, train_bar, None
-
-    def __enter__(self):
-        self.t0 = time.time()
-        if self.cfg.progress:
-            import sys
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=self.cfg.eval_episodes, unit="episode", leave=False,
-                            position=1 if self.train_bar is not None else 0, dynamic_ncols=True,
-                            mininterval=1.0 if sys.stderr.isatty() else 60.0,
-                            desc=f"eval at step {self.step:,}")
-        return self.update
-
-    def update(self, returns: list[float]) -> None:
-        if self.bar is not None:
-            self.bar.update(len(returns) - self.bar.n)
-            self.bar.set_postfix(mean=f"{sum(returns) / len(returns):.1f}",
-                                 last=f"{returns[-1]:.1f}", refresh=False)
-
-    def __exit__(self, *exc):
-        if self.bar is not None:
-            self.bar.close()
-        if self.train_bar is not None:    # move its clock past the evaluation
-            spent = time.time() - self.t0
-            self.train_bar.start_t += spent
-            self.train_bar.last_print_t += spent
-        return False
-
 
 
 def config_changes(old: dict, new: dict, ignore=RESUMABLE_CHANGES) -> str:
