@@ -121,10 +121,13 @@ class StopRequest:
     def _handle(self, signum, frame):
         if self.signum is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt
-        if self.signum is None:
-            print(f"\n{signal.Signals(signum).name}: stopping at the end of this episode, after a "
-                  f"checkpoint (Ctrl-C again to stop now)", file=sys.stderr, flush=True)
-        self.signum = self.signum or signum
+        first, self.signum = self.signum is None, self.signum or signum
+        if first:
+            try:       # a closed stderr (a pipe whose reader died) must not end the run here
+                print(f"\n{signal.Signals(signum).name}: stopping at the end of this episode, "
+                      f"after a checkpoint (Ctrl-C again to stop now)", file=sys.stderr, flush=True)
+            except OSError:
+                pass
 
     def __enter__(self) -> "StopRequest":
         if threading.current_thread() is threading.main_thread():

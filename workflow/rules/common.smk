@@ -102,13 +102,21 @@ def train_shell(command: str) -> str:
     start over on its folder; with `update`, the command's own checks decide (continue a
     kept checkpoint to a longer budget, accept a resumable change, or refuse another config
     in one line, whereupon Snakemake restores `done`). A `shell:` rule, not `run:`:
-    Snakemake starts a second Snakemake process for every `run:` job (~4 s each)."""
+    Snakemake starts a second Snakemake process for every `run:` job (~4 s each).
+
+    Ctrl-C (SIGINT to the whole process group) or SIGTERM sent to the group must reach the
+    training command alone, which then stops at its episode end after a checkpoint
+    (sd.agent.train.StopRequest): the job's shell waits for it (a no-op trap defers the
+    signal until the command is done, and the job's status stays the command's), and tee
+    ignores both, so the command's last lines still reach the logs rather than a closed
+    pipe. Snakemake waits for its running jobs on either signal."""
     return (
+        "trap : INT TERM; "   # wait for the command (children get default handlers back)
         "set -o pipefail; "   # the command's status, not tee's (whatever shell.prefix says)
         "mkdir -p {params.out:q} && printf '%s' {params.run_yaml:q} > {params.out:q}/run.yaml.tmp"
         " && mv -f {params.out:q}/run.yaml.tmp {params.out:q}/run.yaml"
         " && printf '== %s: snakemake job, log %s\\n' \"$(date -Is)\" {log:q} >> {params.out:q}/train.log"
         " && OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} " + command +
         " --config {params.out:q}/run.yaml --threads {threads} --out {params.out:q} 2>&1"
-        " | tee -a {params.out:q}/train.log > {log:q}"
+        " | (trap '' INT TERM; exec tee -a {params.out:q}/train.log) > {log:q}"
     )
