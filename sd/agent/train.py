@@ -3,11 +3,12 @@ Run (sd.agent.run: fresh, or restored from its checkpoint) and runs `run_loop` o
 interaction, updates at the train ratio, periodic evaluation, logging, checkpoints, and the
 `done` marker. The run folder and exact resume: sd.agent.run.
 
-Stopping a run on purpose (SLURM preemption, the end of a machine lease, Ctrl-C): SIGTERM
-or a first SIGINT asks the loop to stop at the next episode end, where it writes a
-checkpoint and raises RunStopped, so at most one episode's work is lost instead of up to
-`ckpt_every` env steps; the rerun resumes exactly. A second Ctrl-C stops at once, as it
-would without this.
+Stopping a run on purpose (a scheduler's SIGTERM before it kills a job, the end of a
+machine lease, Ctrl-C): SIGTERM or a first SIGINT asks the loop to stop at the next episode
+end, where it writes a checkpoint and raises RunStopped, so at most one episode's work is
+lost instead of up to `ckpt_every` env steps; the rerun resumes exactly. The stop takes up
+to an episode (and an evaluation, if one is due there), so a scheduler must leave that long
+between its SIGTERM and its SIGKILL. A second Ctrl-C stops at once, as it would without this.
 """
 from __future__ import annotations
 
@@ -68,8 +69,8 @@ def run_loop(run: "Run") -> dict:
                 if episode is None:                    # between episodes: evaluate, save, reset
                     if clock["eval"](c.step):
                         run.evaluate()
-                    saved = c.step > 0 and clock["ckpt"](c.step)
-                    if saved or (stop.signum and c.step > 0):
+                    due = c.step > 0 and clock["ckpt"](c.step)
+                    if due or (stop.signum and c.step > 0):
                         run.save_checkpoint()
                     if stop.signum:
                         raise RunStopped(stop.signum, c.step, saved=c.step > 0)
