@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from peer_dreamerv3_torch import merge, yaml12_loader  # noqa: E402 (the same config reading)
+from peer_dreamerv3_torch import config_map  # noqa: E402 (the same config reading)
 
 B, T, A, SIDE = 16, 64, 6, 64
 
@@ -54,10 +54,10 @@ def build_theirs(repo: Path):
     import dreamer
     import tools
 
-    configs = yaml.load((repo / "configs.yaml").read_text(), Loader=yaml12_loader())
+    configs = yaml.load((repo / "configs.yaml").read_text(), Loader=config_map.yaml12_loader())
     merged: dict = {}
     for name in ("defaults", "dmc_vision"):
-        merge(merged, configs[name])
+        config_map.merge(merged, configs[name])
     config = argparse.Namespace(**{k: tools.args_type(v)(v) for k, v in merged.items()})
     config.device, config.compile, config.precision = "cpu", False, 32
     config.batch_size, config.batch_length, config.size, config.num_actions = B, T, (SIDE, SIDE), A

@@ -21,7 +21,9 @@ own logdir: metrics.jsonl, train_eps/, eval_eps/, latest.pt, tensorboard events)
 peer.log (its stdout/stderr), eval.jsonl and metrics.jsonl (its evaluations and training
 metrics under our names, analysis/peer_logs.py; rewritten atomically as they appear), and
 `done` last (JSON summary), only once the final evaluation (step >= --steps) is logged.
-Rerunning the same command resumes: the peer reloads <logdir>/latest.pt itself.
+Rerunning the same command resumes: the peer reloads <logdir>/latest.pt itself. SIGTERM
+(or Ctrl-C) to this script stops the peer first and exits with one line and 143 (130);
+the resume then starts from the peer's last save, not from the stop (below).
 
 How the peer counts (file:line at commit 6ef8646):
 - Env steps are frames: `steps`, `eval_every`, `log_every`, `time_limit` are given in
@@ -77,10 +79,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
-import re
 import signal
 import subprocess
 import sys
@@ -97,249 +97,23 @@ from analysis.peer_logs import eval_rows as convert, metrics_rows  # noqa: E402,
 from sd.agent.runlog import read_live_jsonl  # noqa: E402
 
 PEER = "NM512/dreamerv3-torch"
-PEER_BASE = ("defaults", "dmc_vision")     # configs.yaml sections the peer's DMC runs use
 LOGDIR = "peer_logdir"
 CHILD_CONFIG = "peer_config.json"
 POLL_S = 5.0                               # seconds between looks at the peer's log
 PRINT_S = 30.0                             # seconds between progress lines
 
-# Our agent/run keys -> peer keys, always passed (sizes, batch, budget).
-ALWAYS = {
-    "agent.deter": ["dyn_deter"],
-    "agent.units": ["dyn_hidden", "units"],
-    "agent.stoch": ["dyn_stoch"],
-    "agent.classes": ["dyn_discrete"],
-    "agent.layers": ["actor.layers", "critic.layers", "reward_head.layers", "cont_head.layers"],
-    "agent.cnn_depth": ["encoder.cnn_depth", "decoder.cnn_depth"],
-    "agent.image_size": ["size"],
-    "agent.batch_size": ["batch_size"],
-    "agent.batch_length": ["batch_length"],
-    "train_ratio": ["train_ratio"],
-    "prefill": ["prefill"],
-    "steps": ["steps"],
-    "eval_every": ["eval_every"],
-    "eval_episodes": ["eval_episode_num"],
-    "action_repeat": ["action_repeat"],
-    "episode_limit": ["time_limit"],
-    "log_every": ["log_every"],
-    "replay_capacity": ["dataset_size"],
-    "seed": ["seed"],
-    "device": ["device"],
-}
-# Recipe keys with a peer counterpart: passed only when set away from our default, so the
-# peer otherwise runs its own v1 values (equal to ours up to rounding, e.g. discount).
-IF_CHANGED = {
-    "agent.minres": ["encoder.minres", "decoder.minres"],
-    "agent.unimix": ["unimix_ratio"],
-    "agent.free_nats": ["kl_free"],
-    "agent.loss_scales.dyn": ["dyn_scale"],
-    "agent.loss_scales.rep": ["rep_scale"],
-    "agent.loss_scales.reward": ["reward_head.loss_scale"],
-    "agent.loss_scales.cont": ["cont_head.loss_scale"],
-    "agent.model_lr": ["model_lr"],
-    "agent.model_eps": ["opt_eps"],
-    "agent.model_clip": ["grad_clip"],
-    "agent.actor_lr": ["actor.lr"],
-    "agent.actor_eps": ["actor.eps"],
-    "agent.actor_clip": ["actor.grad_clip"],
-    "agent.critic_lr": ["critic.lr"],
-    "agent.critic_eps": ["critic.eps"],
-    "agent.critic_clip": ["critic.grad_clip"],
-    "agent.imag_horizon": ["imag_horizon"],
-    "agent.horizon": ["discount"],
-    "agent.return_lambda": ["discount_lambda"],
-    "agent.actor_entropy": ["actor.entropy"],
-    "agent.actor_minstd": ["actor.min_std"],
-    "agent.actor_maxstd": ["actor.max_std"],
-    "agent.slow_critic_fraction": ["critic.slow_target_fraction"],
-    "agent.slow_critic_every": ["critic.slow_target_update"],
-}
-# Fixed for every peer run: one env, no subprocess envs, eager fp32, no videos.
-FIXED = {"envs": 1, "parallel": False, "compile": False, "precision": 32,
-         "video_pred_log": False, "deterministic_run": False}
-# Our keys that do not apply to a peer run (its own env, loop and logs).
-NOT_APPLICABLE = {"task", "method", "out", "threads", "progress", "render_quality",
-                  "mask_model", "replay_chunk", "ckpt_every", "keep_checkpoint", "size"}
+
+def _sibling(name: str):
+    """scripts/<name>.py, loaded by path (scripts/ is not a package, and the peer's checkout
+    goes first on sys.path in the child)."""
+    from sd.runtime import load_file_module
+
+    return load_file_module(name, Path(__file__).resolve().parent / f"{name}.py")
 
 
-class UsageError(Exception):
-    """A bad flag or input, reported in one line (exit 2)."""
-
-
-# ----------------------------------------------------------------------------- mapping
-
-def peer_task(task: str) -> str:
-    """`dmc/cheetah-run` -> `dmc_cheetah_run` (dreamer.py:147 splits suite_task at the first
-    `_`, envs/dmc.py:9 domain_task at the next; ball_in_cup is spelled `cup`, dmc.py:10)."""
-    suite, sep, name = task.partition("/")
-    if suite != "dmc" or not sep or "-" not in name:
-        raise UsageError(f"--task {task!r}: only DeepMind Control tasks (dmc/DOMAIN-TASK) run on the peer")
-    domain, _, rest = name.partition("-")
-    domain = "cup" if domain in ("ball_in_cup", "ball-in-cup", "cup") else domain
-    return f"dmc_{domain}_{rest.replace('-', '_')}"
-
-
-def _flat(tree: dict, prefix: str = "") -> dict:
-    flat = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            flat.update(_flat(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
-
-
-def _set_dotted(tree: dict, key: str, value) -> None:
-    *parents, last = key.split(".")
-    for part in parents:
-        tree = tree.setdefault(part, {})
-    tree[last] = value
-
-
-def _peer_value(ours_key: str, peer_key: str, value, cfg_flat: dict):
-    if ours_key == "agent.image_size":
-        return [int(value), int(value)]
-    if ours_key == "prefill":            # frames -> policy steps (not divided by the peer)
-        return math.ceil(value / cfg_flat["action_repeat"])
-    if ours_key == "episode_limit":      # decisions (0 = DMC's own 1000 frames) -> frames
-        return int(value) * cfg_flat["action_repeat"] if value else 1000
-    if ours_key == "agent.horizon":
-        return 1.0 - 1.0 / float(value)
-    if ours_key == "device":
-        return "cuda:0" if value == "cuda" else value
-    return value
-
-
-def peer_overrides(cfg, default_cfg, task: str) -> tuple[dict, list[str], list[str]]:
-    """Our resolved RunConfig -> (peer config overrides as a nested dict, mapping lines,
-    notes). `default_cfg` is our config at the same size preset with nothing set (what
-    "changed" is measured against)."""
-    from sd.agent.config import to_dict
-
-    ours, base = _flat(to_dict(cfg)), _flat(to_dict(default_cfg))
-    overrides: dict = {"task": peer_task(task)}
-    mapping = [f"task={task} -> task={overrides['task']}"]
-    notes: list[str] = []
-    for table, always in ((ALWAYS, True), (IF_CHANGED, False)):
-        for key, peer_keys in table.items():
-            value = ours[key]
-            if not always and value == base[key]:
-                continue
-            for peer_key in peer_keys:
-                _set_dotted(overrides, peer_key, _peer_value(key, peer_key, value, ours))
-            mapped = ", ".join(f"{k}={_peer_value(key, k, value, ours)}" for k in peer_keys)
-            mapping.append(f"{key}={value} -> {mapped}")
-    for key, value in FIXED.items():
-        overrides[key] = value
-    mapping.append("fixed: " + ", ".join(f"{k}={v}" for k, v in FIXED.items()))
-    mapped = set(ALWAYS) | set(IF_CHANGED) | NOT_APPLICABLE
-    for key in sorted(ours):
-        if key not in mapped and ours[key] != base.get(key):
-            notes.append(f"{key}={ours[key]!r} has no peer counterpart: not applied "
-                         f"(the peer uses its own value)")
-    if cfg.render_quality != "default":
-        notes.append(f"render_quality={cfg.render_quality}: the peer renders with its own DMC wrapper")
-    notes += [
-        "eval: the peer evaluates with the actor's mode (ours: eval_policy="
-        f"{cfg.eval_policy}), at frames prefill + k*eval_every, on clean DMC (no video backgrounds)",
-        "updates: the peer adds `pretrain` updates (default 100) at its first training step",
-    ]
-    return overrides, mapping, notes
-
-
-def yaml12_loader():
-    """configs.yaml is YAML 1.2 (the peer reads it with ruamel): `3e-5` is a float."""
-    import yaml
-
-    class Loader(yaml.SafeLoader):
-        pass
-
-    Loader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(
-        r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|[0-9][0-9_]*[eE][-+]?[0-9]+"
-        r"|\.[0-9_]+(?:[eE][-+]?[0-9]+)?|\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"), list("-+0123456789."))
-    return Loader
-
-
-def merge(base: dict, update: dict) -> dict:
-    """Recursive update, as dreamer.py's __main__ merges config sections (dreamer.py:350-355)."""
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(base.get(key), dict):
-            merge(base[key], value)
-        else:
-            base[key] = value
-    return base
-
-
-def peer_config(repo: Path, overrides: dict, logdir: Path) -> dict:
-    """The peer's full config: configs.yaml defaults <- dmc_vision <- overrides."""
-    import yaml
-
-    sections = yaml.load((repo / "configs.yaml").read_text(), Loader=yaml12_loader())
-    config: dict = {}
-    for name in PEER_BASE:
-        merge(config, json.loads(json.dumps(sections[name])))
-    unknown = [k for k in _flat(overrides) if k.split(".")[0] not in config]
-    if unknown:
-        raise UsageError(f"peer key(s) {', '.join(unknown)} not in {repo / 'configs.yaml'} defaults")
-    merge(config, json.loads(json.dumps(overrides)))
-    config["logdir"] = str(logdir)
-    return config
-
-
-# --------------------------------------------------------------------------- our config
-
-def load_profile(name: str, task: str) -> dict:
-    """A study profile's `run:` settings (its experiment's `run:` for `task` on top)."""
-    import yaml
-
-    path = Path(name)
-    if not path.suffix:
-        path = ROOT / "configs" / "study" / f"{name}.yaml"
-    if not path.is_file():
-        raise UsageError(f"--profile {name}: {path} not found (give the budget as flags instead)")
-    study = yaml.safe_load(path.read_text()) or {}
-    settings = dict(study.get("run") or {})
-    for exp in (study.get("experiments") or {}).values():
-        if task in (exp.get("tasks") or []):
-            settings.update(exp.get("run") or {})
-            break
-    return settings
-
-
-def resolve_ours(args) -> tuple:
-    """-> (our resolved RunConfig, the same size with nothing set, settings source)."""
-    from sd.agent.config import make_config
-
-    settings = load_profile(args.profile, args.task) if args.profile else {}
-    sets = [f"{k}={v}" for k, v in (settings.pop("set", None) or {}).items()]
-    profile_size = settings.pop("size", None)
-    size = args.size or profile_size or "s"
-    flags = {"steps": args.steps, "prefill": args.prefill, "train_ratio": args.train_ratio,
-             "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
-             "action_repeat": args.action_repeat, "device": args.device}
-    settings.update({k: v for k, v in flags.items() if v is not None})
-    if args.batch:
-        m = re.fullmatch(r"(\d+)x(\d+)", args.batch)
-        if not m:
-            raise UsageError(f"--batch {args.batch!r}: expected BxT, e.g. 16x64")
-        sets += [f"agent.batch_size={m[1]}", f"agent.batch_length={m[2]}"]
-    sets += list(args.set or [])
-    settings.update(task=args.task, seed=args.seed, threads=args.threads)
-    cfg = make_config(size=size, sets=sets, **settings)
-    return cfg, make_config(size=size), {"profile": args.profile, "size": size, "sets": sets,
-                                         "run_fields": settings}
-
-
-def parse_peer_sets(items) -> dict:
-    import yaml
-
-    out: dict = {}
-    for item in items or []:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise UsageError(f"--peer-set expects key=value, got {item!r}")
-        _set_dotted(out, key.strip(), yaml.safe_load(raw))
-    return out
+config_map = _sibling("peer_dreamerv3_torch_config")    # ours -> the peer's config keys
+repair = _sibling("peer_dreamerv3_torch_logdir")      # the peer's logdir before a resume
+UsageError = config_map.UsageError          # = sd.errors.UserError
 
 
 # ---------------------------------------------------------------------------- converter
@@ -471,9 +245,19 @@ def _last_step(logdir: Path) -> int | None:
     return int(rows[-1]["step"]) if rows and "step" in rows[-1] else None
 
 
+class _Terminated(Exception):
+    """SIGTERM to the driver (a scheduler's stop, or a study's stop.sh)."""
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated(signum)
+
+
 def _train(args, out: Path, logdir: Path, target: int) -> tuple[int, bool]:
     """Run the peer in a child process until it exits or has logged an evaluation at
-    step >= target (then stop it) -> (its exit status, whether we stopped it)."""
+    step >= target (then stop it) -> (its exit status, whether we stopped it). Ctrl-C or
+    SIGTERM to this process stops the child first (SIGTERM; it keeps what it last saved)
+    and then raises KeyboardInterrupt or _Terminated."""
     env = {**os.environ, "OMP_NUM_THREADS": str(args.threads), "MKL_NUM_THREADS": str(args.threads),
            "PYTHONUNBUFFERED": "1"}
     env.setdefault("MUJOCO_GL", "egl")
@@ -492,6 +276,7 @@ def _train(args, out: Path, logdir: Path, target: int) -> tuple[int, bool]:
 
         reader = threading.Thread(target=pump, daemon=True)
         reader.start()
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
         try:
             while proc.poll() is None:
                 time.sleep(POLL_S)
@@ -509,77 +294,15 @@ def _train(args, out: Path, logdir: Path, target: int) -> tuple[int, bool]:
                         proc.wait(timeout=60)
                     except subprocess.TimeoutExpired:
                         proc.kill()
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, _Terminated):
             proc.send_signal(signal.SIGTERM)
             proc.wait()
             raise
+        finally:
+            signal.signal(signal.SIGTERM, previous)
         rc = proc.wait()
         reader.join(timeout=10)
     return rc, stopped
-
-
-def check_resumable(logdir: Path) -> None:
-    """The peer saves latest.pt only at the end of each eval_every block, but it counts its
-    step from the episodes in train_eps/ (dreamer.py:222). Stopped before its first save, a
-    rerun would train a fresh agent from that step on the old replay, without the prefill
-    it skips as already done: a run that is neither a resume nor a fresh start. Refuse it."""
-    episodes = sorted((logdir / "train_eps").glob("*.npz")) if (logdir / "train_eps").is_dir() else []
-    if episodes and not (logdir / "latest.pt").is_file():
-        raise UsageError(f"{logdir} holds {len(episodes)} train episodes but no latest.pt (stopped "
-                         f"before its first save, at prefill + eval_every frames); a rerun would train "
-                         f"a fresh agent on old replay: delete {logdir.parent} to start again")
-
-
-def _episode_steps(path: Path) -> int:
-    """Policy steps of a saved episode, from its name (...-<length>.npz), as dreamer.py's
-    count_steps (dreamer.py:136-137) counts them."""
-    return int(path.name.rsplit("-", 1)[-1][:-4]) - 1
-
-
-def set_aside_unsaved_episodes(logdir: Path, block_steps: int | None = None) -> list[Path]:
-    """Move the train episodes saved after latest.pt (the agent it holds never trained on
-    them) to train_eps_after_ckpt/<k>/ (k = 1, 2, ... per resume; kept, not deleted), so the
-    peer's step recount (dreamer.py:222) and replay match its checkpoint. -> the moved files.
-
-    It goes by modification times; a copy that did not keep them (`cp -r`) would make most
-    of the replay look newer than the checkpoint. latest.pt is written after every block of
-    `block_steps` policy steps (its eval_every), so more than a block and an episode after
-    it is refused, with one line, rather than moved."""
-    ckpt, eps = logdir / "latest.pt", logdir / "train_eps"
-    if not ckpt.is_file() or not eps.is_dir():
-        return []
-    saved_at = ckpt.stat().st_mtime_ns
-    later = sorted(f for f in eps.glob("*.npz") if f.stat().st_mtime_ns > saved_at)
-    if not later:
-        return []
-    steps = sum(_episode_steps(f) for f in later)
-    if block_steps is not None and steps > block_steps + max(_episode_steps(f) for f in later):
-        raise UsageError(f"{eps}: {len(later)} episodes ({steps} policy steps) are newer than latest.pt, "
-                         f"more than one save interval ({block_steps}) holds: were the files copied "
-                         f"without their times? Restore them (cp -p) or move the unsaved ones by hand")
-    aside = logdir / "train_eps_after_ckpt"
-    taken = [int(d.name) for d in aside.iterdir() if d.is_dir() and d.name.isdigit()] if aside.is_dir() else []
-    dest = aside / str(max(taken, default=0) + 1)
-    dest.mkdir(parents=True)
-    moved = []
-    for f in later:
-        f.rename(dest / f.name)
-        moved.append(dest / f.name)
-    return moved
-
-
-def cut_half_written_line(path: Path) -> bool:
-    """The peer's logger appends whole lines (tools.py:77-85); a file that does not end in a
-    newline was cut mid-write by a kill, and the resumed peer would append its next row to
-    that fragment, leaving a bad line inside the log. Cut the fragment off -> whether cut."""
-    if not path.is_file() or path.stat().st_size == 0:
-        return False
-    data = path.read_bytes()
-    if data.endswith(b"\n"):
-        return False
-    with path.open("r+b") as f:
-        f.truncate(data.rfind(b"\n") + 1)
-    return True
 
 
 def run(args) -> int:
@@ -594,14 +317,14 @@ def run(args) -> int:
     if (out / "done").is_file():
         print(f"{out}: already done ({out / 'done'}); delete it to train again")
         return 0
-    check_resumable((out / LOGDIR).resolve())
-    cfg, default_cfg, source = resolve_ours(args)
-    overrides, mapping, notes = peer_overrides(cfg, default_cfg, args.task)
-    merge(overrides, parse_peer_sets(args.peer_set))
+    repair.check_resumable((out / LOGDIR).resolve())
+    cfg, default_cfg, source = config_map.resolve_ours(args)
+    overrides, mapping, notes = config_map.peer_overrides(cfg, default_cfg, args.task)
+    config_map.merge(overrides, config_map.parse_peer_sets(args.peer_set))
     if args.peer_set:
         mapping.append("--peer-set: " + ", ".join(args.peer_set))
     logdir = (out / LOGDIR).resolve()
-    config = peer_config(repo, overrides, logdir)
+    config = config_map.peer_config(repo, overrides, logdir)
     from sd.agent.config import to_dict
 
     record = {"peer": PEER, "task": args.task, "seed": args.seed, "threads": args.threads,
@@ -611,8 +334,8 @@ def run(args) -> int:
     old = out / "config.yaml"
     if old.is_file() and (logdir / "latest.pt").is_file():
         before = (yaml.safe_load(old.read_text()) or {}).get("peer_config") or {}
-        changed = sorted(k for k in set(_flat(before)) | set(_flat(config))
-                         if k not in ("steps", "logdir") and _flat(before).get(k) != _flat(config).get(k))
+        changed = sorted(k for k in set(config_map.flat(before)) | set(config_map.flat(config))
+                         if k not in ("steps", "logdir") and config_map.flat(before).get(k) != config_map.flat(config).get(k))
         if changed:
             raise UsageError(f"{out} holds a peer run with other settings ({', '.join(changed)}); "
                              f"use another --out or delete it")
@@ -627,8 +350,8 @@ def run(args) -> int:
     old_prov = out / "provenance.json"
     if (logdir / "latest.pt").is_file() and old_prov.is_file():
         first = json.loads(old_prov.read_text())
-        moved = set_aside_unsaved_episodes(logdir, int(config["eval_every"]) // int(config["action_repeat"]))
-        if cut_half_written_line(logdir / "metrics.jsonl"):
+        moved = repair.set_aside_unsaved_episodes(logdir, int(config["eval_every"]) // int(config["action_repeat"]))
+        if repair.cut_half_written_line(logdir / "metrics.jsonl"):
             print(f"cut a half-written last line off {logdir / 'metrics.jsonl'}")
         prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "episodes_set_aside": len(moved)}]}
         print(f"resuming from {logdir / 'latest.pt'}" + (
@@ -642,7 +365,15 @@ def run(args) -> int:
         rc, stopped = None, False
         print(f"{logdir}: already evaluated at step {rows[-1]['step']} >= {target}; not training")
     else:
-        rc, stopped = _train(args, out, logdir, target)
+        try:
+            rc, stopped = _train(args, out, logdir, target)
+        except _Terminated as stop:
+            _refresh(out, logdir)
+            print(f"peer_dreamerv3_torch: stopped by SIGTERM at frame {_last_step(logdir) or 0:,}; "
+                  f"the peer saves latest.pt after each eval_every block ({config['eval_every']} "
+                  f"frames), and a rerun of the same command resumes from the last one",
+                  file=sys.stderr)
+            return 128 + stop.args[0]
     rows = _refresh(out, logdir)
     wall = time.time() - start
     finished = bool(rows) and rows[-1]["step"] >= target
@@ -685,10 +416,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from sd.errors import exit_code
+
     args = build_parser().parse_args(argv)
     if args.child:
         return child(args.child)
-    try:
+
+    def body():
         if args.out is None:
             raise UsageError("--out is required")
         if args.convert_only:
@@ -699,15 +433,8 @@ def main(argv=None) -> int:
             print(f"{len(rows)} evaluations -> {args.out / 'eval.jsonl'}")
             return 0
         return run(args)
-    except UsageError as exc:
-        print(f"peer_dreamerv3_torch: error: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:
-        from sd.errors import UserError
-        if isinstance(exc, UserError):
-            print(f"peer_dreamerv3_torch: error: {exc}", file=sys.stderr)
-            return 2
-        raise
+
+    return exit_code("peer_dreamerv3_torch", body)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from sd.errors import RunStopped, UserError, unknown
+from sd.errors import UserError, exit_code, unknown
 
 # Modules that expose `register(sub, bench)`: `sub` is the top-level subparsers action,
 # `bench` the subparsers of `sd bench`. A module that is absent is skipped.
@@ -235,21 +235,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        result = args.func(args)
-    except UserError as exc:
-        print(f"sd: error: {exc}", file=sys.stderr)
-        return 2
-    except RunStopped as exc:
-        print(f"sd: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        print("sd: interrupted", file=sys.stderr)
-        return 130
+        return exit_code("sd", lambda: args.func(args))
     except BrokenPipeError:
         # `sd list tasks | head`: the reader left; no traceback (and none at exit either).
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    return int(result or 0)
 
 
 if __name__ == "__main__":

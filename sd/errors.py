@@ -32,3 +32,24 @@ class RunStopped(Exception):
     @property
     def exit_code(self) -> int:
         return 128 + self.signum
+
+
+def exit_code(prog: str, body) -> int:
+    """Run an entry point's `body()` and turn the project's own ends into one stderr line and
+    an exit status, so every command ends a user error, a requested stop and a second Ctrl-C
+    the same way: UserError -> "PROG: error: ..." and 2; RunStopped -> "PROG: stopped by
+    ..." and 128 + the signal; KeyboardInterrupt -> "PROG: interrupted" and 130. Anything
+    else is a bug and keeps its traceback. `body` returns the status (None means 0)."""
+    import sys
+
+    try:
+        return int(body() or 0)
+    except UserError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except RunStopped as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130

@@ -116,12 +116,12 @@ def test_convert_only_writes_eval_and_metrics_jsonl(tmp_path):
     ("dmc/ball_in_cup-catch", "dmc_cup_catch"),
 ])
 def test_peer_task(ours, theirs):
-    assert peer.peer_task(ours) == theirs
+    assert peer.config_map.peer_task(ours) == theirs
 
 
 def test_peer_task_rejects_other_suites():
     with pytest.raises(peer.UsageError, match="only DeepMind Control"):
-        peer.peer_task("metaworld/reach")
+        peer.config_map.peer_task("metaworld/reach")
 
 
 def test_config_mapping_hand_written_case():
@@ -130,7 +130,7 @@ def test_config_mapping_hand_written_case():
                                          "episode_limit=100", "agent.bins=101"],
                       steps=2000, prefill=1001, eval_every=1000, eval_episodes=1, train_ratio=64,
                       seed=3, task="dmc/cheetah-run")
-    overrides, mapping, notes = peer.peer_overrides(cfg, make_config(size="tiny"), "dmc/cheetah-run")
+    overrides, mapping, notes = peer.config_map.peer_overrides(cfg, make_config(size="tiny"), "dmc/cheetah-run")
     assert overrides == {
         "task": "dmc_cheetah_run",
         "dyn_deter": 64, "dyn_hidden": 64, "units": 64, "dyn_stoch": 8, "dyn_discrete": 8,
@@ -154,7 +154,7 @@ def test_config_mapping_hand_written_case():
 
 def test_config_mapping_default_recipe_is_left_to_the_peer():
     cfg = make_config(size="s")
-    overrides, _, notes = peer.peer_overrides(cfg, make_config(size="s"), "dmc/walker-run")
+    overrides, _, notes = peer.config_map.peer_overrides(cfg, make_config(size="s"), "dmc/walker-run")
     assert not {"model_lr", "discount", "kl_free", "unimix_ratio"} & set(overrides)
     assert overrides["time_limit"] == 1000 and overrides["prefill"] == 1250
     assert not any("no peer counterpart" in n for n in notes)
@@ -164,7 +164,7 @@ def test_profile_then_flags(tmp_path):
     args = peer.build_parser().parse_args(
         ["--profile", str(DATA / "profile.yaml"), "--task", "dmc/cheetah-run", "--seed", "2",
          "--eval-every", "3000", "--set", "agent.units=48", "--out", str(tmp_path)])
-    cfg, default_cfg, _ = peer.resolve_ours(args)
+    cfg, default_cfg, _ = peer.config_map.resolve_ours(args)
     assert (cfg.size, cfg.steps, cfg.prefill, cfg.train_ratio, cfg.eval_every, cfg.eval_episodes,
             cfg.seed, cfg.threads) == ("tiny", 6000, 1000, 32.0, 3000, 4, 2, 1)
     assert (cfg.agent.batch_size, cfg.agent.batch_length, cfg.agent.deter, cfg.agent.units,
@@ -175,13 +175,13 @@ def test_profile_then_flags(tmp_path):
 def test_missing_profile_names_the_file(tmp_path):
     args = peer.build_parser().parse_args(["--profile", "no-such-profile", "--out", str(tmp_path)])
     with pytest.raises(peer.UsageError, match="no-such-profile.yaml not found"):
-        peer.resolve_ours(args)
+        peer.config_map.resolve_ours(args)
 
 
 def test_peer_config_merges_onto_its_sections(tmp_path):
     cfg = make_config(size="tiny", steps=2000, prefill=1000)
-    overrides, _, _ = peer.peer_overrides(cfg, make_config(size="tiny"), "dmc/cheetah-run")
-    config = peer.peer_config(DATA, overrides, tmp_path / "logdir")
+    overrides, _, _ = peer.config_map.peer_overrides(cfg, make_config(size="tiny"), "dmc/cheetah-run")
+    config = peer.config_map.peer_config(DATA, overrides, tmp_path / "logdir")
     assert config["actor"] == {"layers": 1, "dist": "normal", "entropy": 3e-4, "lr": 3e-5,
                                "eps": 1e-5, "grad_clip": 100.0}
     assert config["encoder"] == {"mlp_keys": "$^", "cnn_keys": "image", "cnn_depth": 8,
@@ -189,59 +189,148 @@ def test_peer_config_merges_onto_its_sections(tmp_path):
     assert (config["envs"], config["model_lr"], config["pretrain"], config["logdir"]) == \
         (1, 1e-4, 100, str(tmp_path / "logdir"))
     with pytest.raises(peer.UsageError, match="not_a_key"):
-        peer.peer_config(DATA, {**overrides, "not_a_key": 1}, tmp_path)
+        peer.config_map.peer_config(DATA, {**overrides, "not_a_key": 1}, tmp_path)
 
 
 def test_rerun_without_a_saved_agent_is_refused(tmp_path):
     logdir = tmp_path / "run" / "peer_logdir"
-    peer.check_resumable(logdir)                       # nothing yet: a fresh start
+    peer.repair.check_resumable(logdir)                       # nothing yet: a fresh start
     (logdir / "train_eps").mkdir(parents=True)
-    peer.check_resumable(logdir)                       # an empty replay folder: still fresh
+    peer.repair.check_resumable(logdir)                       # an empty replay folder: still fresh
     (logdir / "train_eps" / "20261216T000000-abc-501.npz").write_bytes(b"")
     with pytest.raises(peer.UsageError, match="1 train episodes but no latest.pt"):
-        peer.check_resumable(logdir)
+        peer.repair.check_resumable(logdir)
     (logdir / "latest.pt").write_bytes(b"")
-    peer.check_resumable(logdir)                       # a saved agent: the peer resumes it
+    peer.repair.check_resumable(logdir)                       # a saved agent: the peer resumes it
 
 
 def test_episodes_saved_after_the_checkpoint_are_set_aside(tmp_path):
     logdir = tmp_path / "peer_logdir"
     eps = logdir / "train_eps"
     eps.mkdir(parents=True)
-    assert peer.set_aside_unsaved_episodes(logdir) == []        # no checkpoint: nothing to match
+    assert peer.repair.set_aside_unsaved_episodes(logdir) == []        # no checkpoint: nothing to match
     names = [f"20261216T0{k}0000-u{k}-501.npz" for k in range(4)]
     for k, name in enumerate(names):                             # saved at t = 100, 200, 300, 400
         (eps / name).write_bytes(b"")
         os.utime(eps / name, ns=(k * 100 + 100, (k * 100 + 100) * 10**9))
     (logdir / "latest.pt").write_bytes(b"")
     os.utime(logdir / "latest.pt", ns=(250 * 10**9, 250 * 10**9))   # between the 2nd and 3rd
-    moved = peer.set_aside_unsaved_episodes(logdir)
+    moved = peer.repair.set_aside_unsaved_episodes(logdir)
     assert [f.name for f in moved] == names[2:]
     assert sorted(f.name for f in eps.glob("*.npz")) == names[:2]  # what the agent trained on
     assert all(f.parent == logdir / "train_eps_after_ckpt" / "1" and f.is_file() for f in moved)
-    assert peer.set_aside_unsaved_episodes(logdir) == []         # nothing newer now
+    assert peer.repair.set_aside_unsaved_episodes(logdir) == []         # nothing newer now
     (eps / "20261216T090000-u9-501.npz").write_bytes(b"")          # a later stop: a second folder
-    assert [f.parent.name for f in peer.set_aside_unsaved_episodes(logdir)] == ["2"]
+    assert [f.parent.name for f in peer.repair.set_aside_unsaved_episodes(logdir)] == ["2"]
     shutil.rmtree(logdir / "train_eps_after_ckpt" / "1")            # numbered past the highest
     (eps / "20261216T100000-u10-501.npz").write_bytes(b"")
-    assert [f.parent.name for f in peer.set_aside_unsaved_episodes(logdir, 2000)] == ["3"]
+    assert [f.parent.name for f in peer.repair.set_aside_unsaved_episodes(logdir, 2000)] == ["3"]
     # more than a save interval plus an episode newer than latest.pt (times lost in a copy):
     # refused with one line, nothing moved
     for k in range(6):
         (eps / f"20261216T11000{k}-c{k}-501.npz").write_bytes(b"")
     with pytest.raises(peer.UsageError, match=r"6 episodes \(3000 policy steps\) are newer than latest.pt") as info:
-        peer.set_aside_unsaved_episodes(logdir, 2000)
+        peer.repair.set_aside_unsaved_episodes(logdir, 2000)
     assert "\n" not in str(info.value) and len(list(eps.glob("*-c*-501.npz"))) == 6
-    assert len(peer.set_aside_unsaved_episodes(logdir, 2500)) == 6      # within a block + an episode
+    assert len(peer.repair.set_aside_unsaved_episodes(logdir, 2500)) == 6      # within a block + an episode
 
 
 def test_a_half_written_last_log_line_is_cut_before_a_resume(tmp_path):
     log = tmp_path / "metrics.jsonl"
-    assert not peer.cut_half_written_line(log)                 # no log yet
+    assert not peer.repair.cut_half_written_line(log)                 # no log yet
     log.write_text('{"step": 1}\n{"step": 2}\n')
-    assert not peer.cut_half_written_line(log) and log.read_text().count("\n") == 2
+    assert not peer.repair.cut_half_written_line(log) and log.read_text().count("\n") == 2
     log.write_text('{"step": 1}\n{"step": 2, "kl": 0.')        # killed mid-append
-    assert peer.cut_half_written_line(log)
+    assert peer.repair.cut_half_written_line(log)
     assert log.read_text() == '{"step": 1}\n'
     log.write_text('{"step": 1')                               # the first line, half written
-    assert peer.cut_half_written_line(log) and log.read_text() == ""
+    assert peer.repair.cut_half_written_line(log) and log.read_text() == ""
+
+
+# --- the driver end to end, on a stand-in checkout ---------------------------------------
+# A fake dreamerv3-torch (the two modules and configs.yaml the child reads): its main()
+# logs one evaluation row at FAKE_EVAL_STEP in the peer's own metrics.jsonl form, writes
+# its pid, then trains forever. The real peer is not in CI; this runs the driver's own
+# parts: the child process, the log refresh, the stop after the final evaluation, `done`,
+# and a SIGTERM to the driver.
+FAKE_DREAMER = '''
+import json, os, pathlib, time
+def main(config):
+    logdir = pathlib.Path(config.logdir)
+    logdir.mkdir(parents=True, exist_ok=True)
+    (logdir / "pid").write_text(str(os.getpid()))
+    with open(logdir / "metrics.jsonl", "a") as f:
+        f.write(json.dumps({"step": int(os.environ["FAKE_EVAL_STEP"]), "eval_return": 4.5,
+                            "eval_length": 500.0, "eval_episodes": 1}) + "\\n")
+    print("fake peer: evaluated", flush=True)
+    while True:
+        time.sleep(0.5)
+'''
+FAKE_TOOLS = '''
+class Logger:
+    pass
+def args_type(default):
+    return lambda value: value
+'''
+
+
+def _fake_checkout(tmp_path) -> Path:
+    repo = tmp_path / "fake-dreamerv3-torch"
+    repo.mkdir()
+    (repo / "dreamer.py").write_text(FAKE_DREAMER)
+    (repo / "tools.py").write_text(FAKE_TOOLS)
+    shutil.copy(DATA / "configs.yaml", repo / "configs.yaml")
+    return repo
+
+
+def _start_driver(repo, out, eval_step):
+    import subprocess
+    import sys
+
+    env = {**os.environ, "FAKE_EVAL_STEP": str(eval_step), "PYTHONDONTWRITEBYTECODE": "1"}
+    return subprocess.Popen([sys.executable, str(ROOT / "scripts" / "peer_dreamerv3_torch.py"),
+                             "--repo", str(repo), "--size", "tiny", "--steps", "2000", "--prefill", "1000",
+                             "--eval-every", "1000", "--eval-episodes", "1", "--out", str(out), "--quiet"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_driver_stops_the_peer_after_its_final_evaluation(tmp_path):
+    out = tmp_path / "run"
+    proc = _start_driver(_fake_checkout(tmp_path), out, eval_step=2000)
+    stdout, stderr = proc.communicate(timeout=240)
+    assert proc.returncode == 0, stderr
+    done = json.loads((out / "done").read_text())
+    assert (done["final_step"], done["final_return"], done["stopped_after_final_eval"]) == (2000, 4.5, True)
+    assert [json.loads(line)["step"] for line in (out / "eval.jsonl").read_text().splitlines()] == [2000]
+    assert "fake peer: evaluated" in (out / "peer.log").read_text()
+    assert _gone(int((out / peer.LOGDIR / "pid").read_text()))
+
+
+def test_sigterm_to_the_driver_stops_the_peer_with_one_line(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    proc = _start_driver(_fake_checkout(tmp_path), out, eval_step=1000)   # not final: trains on
+    pid_file = out / peer.LOGDIR / "pid"
+    deadline = time.time() + 180
+    while not (pid_file.is_file() and "evaluated" in (out / "peer.log").read_text()):
+        assert proc.poll() is None and time.time() < deadline, proc.communicate()
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM
+    assert stderr.strip().splitlines()[-1].startswith(
+        "peer_dreamerv3_torch: stopped by SIGTERM at frame 1,000; the peer saves latest.pt")
+    assert "Traceback" not in stderr
+    assert _gone(int(pid_file.read_text()))
+    assert not (out / "done").exists()
+    assert [json.loads(line)["step"] for line in (out / "eval.jsonl").read_text().splitlines()] == [1000]

@@ -37,7 +37,7 @@ def load_module(name: str):
 def main(argv=None) -> int:
     from sd.agent.baseline import baseline_spec, method_names
     from sd.agent.cli import add_train_arguments, config_from_args
-    from sd.errors import RunStopped, UserError
+    from sd.errors import UserError, exit_code
     from sd.runtime import configure_process
 
     parser = argparse.ArgumentParser(
@@ -46,7 +46,8 @@ def main(argv=None) -> int:
                     f"{NAME}-star on the clean one)")
     add_train_arguments(parser, " | ".join(method_names(NAME)))
     args = parser.parse_args(argv)
-    try:
+
+    def body():
         configure_process()                      # before torch is imported (sd/runtime.py)
         tdmpc2 = load_module("tdmpc2")
         tdmpc2_loop = load_module("tdmpc2_loop")     # imports tdmpc2 (loaded above)
@@ -58,15 +59,9 @@ def main(argv=None) -> int:
         spec = baseline_spec(cfg.method, NAME, DESCRIPTION, rgb_target="none")
         hyper = tdmpc2.resolve(cfg.baseline, cfg.size)
         cfg.baseline = dataclasses.asdict(hyper)  # recorded in full: a resume with others is refused
-        summary = tdmpc2_loop.train(cfg, hyper, spec)
-    except UserError as exc:
-        print(f"{NAME}: error: {exc}", file=sys.stderr)
-        return 2
-    except RunStopped as exc:
-        print(f"{NAME}: {exc}", file=sys.stderr)
-        return exc.exit_code
-    print(json.dumps(summary))
-    return 0
+        print(json.dumps(tdmpc2_loop.train(cfg, hyper, spec)))
+
+    return exit_code(NAME, body)
 
 
 if __name__ == "__main__":

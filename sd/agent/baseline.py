@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from typing import Callable
 
 from sd.agent.core_baselines import build_core_baseline, resolve_hyper  # noqa: F401 (resolve_hyper: for baseline code)
-from sd.errors import RunStopped, UserError, unknown
+from sd.errors import exit_code, unknown
 from sd.methods import MethodSpec, check_method
 
 
@@ -61,16 +60,11 @@ def main(name: str, hyper_cls, build: Callable, argv=None) -> int:
                     f"(method {name} on the distracted env, {name}-star on the clean one)")
     add_train_arguments(parser, f"one of {', '.join(method_names(name))}")
     args = parser.parse_args(argv)
-    try:
+
+    def body():
         configure_process()
         cfg = config_from_args(args, default_method=name)
         spec, agent_factory = build_core_baseline(name, hyper_cls, build, cfg)
-        summary = train(cfg, spec=spec, agent_factory=agent_factory)
-    except UserError as exc:
-        print(f"{name}: error: {exc}", file=sys.stderr)
-        return 2
-    except RunStopped as exc:
-        print(f"{name}: {exc}", file=sys.stderr)
-        return exc.exit_code
-    print(json.dumps(summary))
-    return 0
+        print(json.dumps(train(cfg, spec=spec, agent_factory=agent_factory)))
+
+    return exit_code(name, body)
