@@ -147,6 +147,10 @@ def _status(args) -> int:
     from analysis.study import load_study
     from sd.atomic import atomic_write_text
 
+    from sd.errors import UserError
+
+    if not Path(args.root).is_dir():     # a typo would read as "nothing started yet"
+        raise UserError(f"--root {args.root}: no such folder")
     study = load_study({"profile": args.profile})
     status = study_status(study, Path(args.root), stale_s=args.stale)
     print(format_status(status, args.jobs))

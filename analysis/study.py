@@ -312,6 +312,10 @@ def method_mask_spec(method: str, baselines=()) -> MaskSpec | None:
         return None
     base, _ = split_method(method)
     if base not in _method_names():
+        folder = baseline_methods(baseline_names()).get(method)
+        if folder is not None:             # a baseline's method, its folder not enabled
+            raise UserError(f"method {method!r} is the baseline baselines/{folder.name}/: "
+                            f"add {folder.name} to the study's `baselines:` list")
         raise unknown("method", method, [*_method_names(), *baselines])
     spec = load_method(method)  # raises UserError for a @SPEC on a method without masks
     if spec.mask_source != "model":

@@ -73,6 +73,10 @@ def main(argv=None) -> int:
         print(f"no runs of {args.task} / {', '.join(methods)} with an eval.jsonl under {args.runs}",
               file=sys.stderr)
         return 2
+    missing = [m for m in methods if not any(r["method"] == m for r in records)]
+    if missing:        # a misspelt method, or runs not started yet: drawn without, said so
+        print(f"warning: no runs of {', '.join(missing)} ({args.task}) with an eval.jsonl under "
+              f"{args.runs}; the figure leaves {'it' if len(missing) == 1 else 'them'} out", file=sys.stderr)
     state = "; ".join(f"{r['method']} seed {r['seed']}: {'finished' if r['done'] else 'running'}"
                       for r in records)
     spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task} (runs in progress)",

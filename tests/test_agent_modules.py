@@ -117,6 +117,18 @@ def test_missing_loss_scale_is_a_clear_error():
     assert "loss/novel" in metrics
 
 
+def test_misspelt_loss_scale_stops_the_first_update():
+    # --set agent.loss_scales.imgae=0 names no term: it would change nothing, silently
+    agent = Agent(tiny(**{"agent.loss_scales.imgae": 0}), load_method("dreamer"), A, seed=0)
+    with pytest.raises(UserError, match=r"agent\.loss_scales\.imgae: no loss term .*valid: .*image"):
+        agent.update(fake_batch(np.random.default_rng(0)))
+    # a default without a term in this run (mask, for dreamer) and a baseline's own term pass
+    agent = Agent(tiny(**{"agent.loss_scales.mask": 2, "agent.loss_scales.novel": 0.5}),
+                  load_method("dreamer"), A, seed=0)
+    agent.wm.extra_terms.append(lambda ctx: ({"novel": ctx["feat"].square().sum(-1)}, {}))
+    assert "loss/novel" in agent.update(fake_batch(np.random.default_rng(0)))
+
+
 def test_agent_update_and_act():
     cfg = tiny()
     agent = Agent(cfg, load_method("dreamer"), A, seed=0)
@@ -273,6 +285,9 @@ def test_config_presets_and_overrides():
     (dict(sets=["noequals"]), "key=value"),
     (dict(sets=["agent.units=abc"]), "not a valid int"),
     (dict(sets=["device=tpu"]), "device='tpu'; valid: cpu, cuda"),
+    (dict(train_ratio=-1), "train_ratio must be positive, got -1"),
+    (dict(prefill=-5), "prefill must be >= 0, got -5"),
+    (dict(sets=["threads=-2"]), "threads must be >= 0, got -2"),
 ])
 def test_config_errors(kwargs, match):
     with pytest.raises(UserError, match=match):

@@ -63,8 +63,11 @@ def test_list_methods_marks_the_methods_that_take_a_mask_model(capsys):
         if spec.mask_source == "model":
             assert f"takes @MODEL, default {spec.mask_model}" in listed[key]
     assert "dreamer[@MODEL]" not in listed and "sd-approx[@MODEL]" in listed
-    for baseline in baseline_names():                          # study-only methods, said so
-        assert "not a `sd train` method" in listed[baseline]
+    from analysis.baselines import baseline_methods
+    provided = baseline_methods(baseline_names())              # every folder's methods (-star too)
+    assert {"tia-star", "repo", "random"} <= set(provided)
+    for method, info in provided.items():                       # study-only methods, said so
+        assert f"lists {info.name} under `baselines:`; not a `sd train` method" in listed[method]
 
 
 def test_list_mask_models_covers_every_kind_and_corruption(capsys):

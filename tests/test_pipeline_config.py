@@ -96,6 +96,8 @@ def exp(**experiment):
     ({"profile": "quik"}, "unknown study profile 'quik'; valid: cartpole-sd, cheetah-sd, learn-check, learn-check-r256, paper, quick, smoke"),
     (exp(tasks=["dmc/cheetah-runn"]), "experiments.dmc.tasks: unknown task 'dmc/cheetah-runn'; valid: dmc/cartpole-swingup,"),
     (exp(methods=["sd-aprox"]), "experiments.dmc.methods: unknown method 'sd-aprox'; valid: as-input, dreamer,"),
+    (exp(methods=["tia-star"]), "experiments.dmc.methods: method 'tia-star' is the baseline baselines/tia/: "
+                                "add tia to the study's `baselines:` list"),
     (exp(methods=["sd-gt@persam-1"]), "'sd-gt@persam-1' is not valid"),
     (exp(methods=["sd-approx@persam-2"]), "PerSAM is one-shot"),
     (exp(methods=["sd-approx@sam-1"]), "unknown mask model 'sam-1'"),

@@ -98,6 +98,19 @@ def test_run_outside_the_study_is_refused(tmp_path):
     assert "is not a run of study profile 'quick'" in result.stdout + result.stderr
 
 
+@pytest.mark.parametrize("target, message", [
+    ("results/figures/dmc-curvs.png", "results/figures/dmc-curvs.png: not an output of study profile "
+     "'quick'; valid: figures/dmc-curves.{png,pdf}, "),
+    ("results/smoke/figures/dmc-curves.png", "results/smoke/figures/dmc-curves.png: an output of another "
+     "study profile (this one is 'quick', results in results/); add --config profile=smoke"),
+])
+def test_an_output_the_study_does_not_make_names_the_ones_it_does(tmp_path, target, message):
+    cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "-n", target]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    assert message in result.stdout + result.stderr
+
+
 @pytest.mark.skipif(shutil.which("sbatch") is not None, reason="checks planning off a cluster")
 def test_slurm_profile_plans_the_paper_study(tmp_path):
     # A dry run does not start the SLURM executor, so it needs no sbatch/sinfo/sacct:

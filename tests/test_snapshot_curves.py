@@ -35,11 +35,14 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     assert (metrics.parent / "provenance.json").read_text() == '{"cpu": {}}'
     assert not (metrics.parent / "done").exists()            # a copy is not a run folder
 
-    # the training-vs-test figure of the same runs
+    # the training-vs-test figure of the same runs; a method with no runs (misspelt here) is
+    # left out with a warning, not silently
     tvt = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
-                          "--methods", "dreamer,sd-gt", "--kind", "train-vs-test", "--out", str(out) + "-tvt"],
+                          "--methods", "dreamer,sd-gt,sd-gtt", "--kind", "train-vs-test", "--out", str(out) + "-tvt"],
                          capture_output=True, text=True, timeout=300)
     assert tvt.returncode == 0, tvt.stderr
+    assert "warning: no runs of sd-gtt (dmc/cartpole-swingup) with an eval.jsonl" in tvt.stderr
+    assert "warning" not in proc.stderr
     assert Path(f"{out}-tvt.png").read_bytes()[:4] == b"\x89PNG"
 
     # the peer check so far, dreamer against sd-gt's seed range, up to a budget: its table

@@ -91,3 +91,9 @@ def test_status_of_an_unknown_profile_is_one_line(capsys):
     assert main(["status", "--profile", "no-such-study"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no-such-study" in err[0] and "smoke" in err[0]
+
+
+def test_status_of_a_missing_root_is_one_line(tmp_path, capsys):
+    # not "nothing started": a misspelt --root must not read as a study not begun
+    assert main(["status", "--profile", "smoke", "--root", str(tmp_path / "nope")]) == 2
+    assert capsys.readouterr().err == f"sd: error: --root {tmp_path / 'nope'}: no such folder\n"

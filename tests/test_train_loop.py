@@ -40,6 +40,8 @@ def strip_timing(items):
     ({"--method": "dreamerx"}, "unknown method 'dreamerx'; valid:"),
     ({"--size": "huge"}, "unknown size 'huge'; valid: cpu, m, s, tiny, xs"),
     ({"--set": "agent.bogus=1"}, "unknown config key 'agent.bogus'; valid:"),
+    ({"--set": "baseline.utd=0.5"}, "baseline.utd: a baseline's hyperparameter, but method 'dreamer' is a core method"),
+    ({"--train-ratio": "-1"}, "train_ratio must be positive, got -1.0"),
 ])
 def test_user_errors_are_one_line(tmp_path, capsys, override, match):
     opts = {"--task": "dmc/cartpole-swingup", "--method": "dreamer", "--steps": "10",

@@ -11,6 +11,7 @@ from torch import nn
 from sd.agent.behavior import ActorCritic
 from sd.agent.config import AgentConfig
 from sd.agent.world_model import WorldModel, autocast
+from sd.errors import UserError
 from sd.methods import MethodSpec
 
 # dtypes of replay keys when moved to torch; other keys keep their numpy dtype.
@@ -27,6 +28,18 @@ def to_torch(batch: dict, device) -> dict:
             t = t.float()
         out[key] = t.to(device, non_blocking=True)
     return out
+
+
+def check_loss_scales(scales: dict, term_names) -> None:
+    """A scale that is neither a default (sd.agent.config) nor a loss term of this run is a
+    misspelt key (`--set agent.loss_scales.imgae=0` would otherwise change nothing): stop,
+    naming it and the terms. Checked on the first update, when the terms are known."""
+    from sd.agent.config import default_loss_scales
+
+    stray = sorted(set(scales) - set(default_loss_scales()) - set(term_names))
+    if stray:
+        raise UserError(f"agent.loss_scales.{stray[0]}: no loss term of that name in this run; "
+                        f"valid: {', '.join(sorted(set(term_names) | set(default_loss_scales())))}")
 
 
 class _Ticker:
@@ -65,6 +78,7 @@ class Agent(nn.Module):
         # optimisers of their own (checkpointed by name) and steps after the model's.
         self.extra_optimizers: dict[str, torch.optim.Optimizer] = {}
         self.post_model_hooks: list = []
+        self._scales_checked = False
 
     def add_model_params(self, module: nn.Module) -> None:
         """Register extra world-model modules (baselines) and rebuild the model optimiser."""
@@ -106,6 +120,9 @@ class Agent(nn.Module):
         batch = to_torch(batch, self.device)
         self.train()
         loss, ctx, metrics = self.wm.loss(batch, g)
+        if not self._scales_checked:
+            check_loss_scales(cfg.loss_scales, ctx["term_names"])
+            self._scales_checked = True
         self.model_opt.zero_grad(set_to_none=True)
         loss.backward()
         metrics.update(self.clip_model_grads())

@@ -16,7 +16,7 @@ import yaml
 from sd.errors import UserError, unknown
 
 
-def _default_loss_scales() -> dict:
+def default_loss_scales() -> dict:
     # World-model loss terms: prediction terms (image, mask, reward, cont) and the two
     # KL terms. Extra terms (baselines' representation losses) add their own key here.
     return {"image": 1.0, "mask": 1.0, "reward": 1.0, "cont": 1.0, "dyn": 0.5, "rep": 0.1}
@@ -40,7 +40,7 @@ class AgentConfig:
     bin_low: float = -20.0      # lowest bin (symlog space)
     bin_high: float = 20.0      # highest bin (symlog space)
     free_nats: float = 1.0      # each KL term is clipped below at this value (free bits)
-    loss_scales: dict = field(default_factory=_default_loss_scales)
+    loss_scales: dict = field(default_factory=default_loss_scales)
     norm_eps: float = 1e-3      # LayerNorm epsilon (DreamerV3 uses 1e-3)
     # --- optimisers (Adam; gradients clipped by global norm) ------------------------------
     model_lr: float = 1e-4
@@ -200,9 +200,13 @@ def validate(cfg: RunConfig) -> None:
     for key, choices in CHOICES.items():
         if flat[key] not in choices:
             raise UserError(f"{key}={flat[key]!r}; valid: {', '.join(choices)}")
-    for key in ("steps", "eval_episodes", "log_every", "ckpt_every", "eval_every", "action_repeat"):
+    for key in ("steps", "eval_episodes", "log_every", "ckpt_every", "eval_every", "action_repeat",
+                "train_ratio"):
         if flat[key] <= 0:
             raise UserError(f"{key} must be positive, got {flat[key]!r}")
+    for key in ("prefill", "threads"):            # 0: no prefill; all cores
+        if flat[key] < 0:
+            raise UserError(f"{key} must be >= 0, got {flat[key]!r}")
     if cfg.videos is not None:
         from sd.envs.video_sources import require_folder
         require_folder(cfg.videos)

@@ -37,6 +37,12 @@ def train(cfg: RunConfig, obs_hook_factory=default_obs_hook_factory, *,
     is not a row of configs/methods.yaml; cfg.method then just names the run) and an
     `agent_factory(agent_cfg, spec, action_dim, device, seed) -> Agent`, usually an Agent
     subclass that adds its modules, loss terms and hooks."""
+    if spec is None and cfg.baseline:
+        # baseline.* keys are the baselines' own hyperparameters (checked by their scripts);
+        # a core method would ignore them without a word
+        raise UserError(f"baseline.{sorted(cfg.baseline)[0]}: a baseline's hyperparameter, but method "
+                        f"{cfg.method!r} is a core method, which has none; run a baseline with "
+                        f"baselines/NAME/train.py (`sd list methods`)")
     record_mask_model(cfg)
     summary = finished_run(Path(cfg.out), cfg)
     if summary is not None:

@@ -98,6 +98,7 @@ class WorldModel(nn.Module):
             more_terms, more_metrics = fn(ctx)
             terms.update(more_terms)
             metrics.update(more_metrics)
+        ctx["term_names"] = tuple(terms)
         total = 0.0
         for name, term in terms.items():
             if name not in cfg.loss_scales:

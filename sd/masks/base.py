@@ -144,7 +144,8 @@ def load_mask_source(spec: str, *, model_dir=None, seed: int = 0) -> MaskModel:
     how = (f"`sd masks examples --task TASK --n {parsed.n_examples} --seed S --out EX` then "
            f"`sd masks fit --model {parsed.kind} --examples EX --out DIR`")
     if model_dir is None:
-        raise UserError(f"mask model {spec!r} needs a fitted model directory (model_dir); make one with {how}")
+        raise UserError(f"mask model {spec!r} needs a fitted model directory: pass `--mask-model DIR` "
+                        f"(`mask_model` in a run config); make one with {how}")
     if not Path(model_dir).is_dir():
         raise UserError(f"mask model directory {model_dir} does not exist; make it with {how}")
     info = read_model_json(model_dir)

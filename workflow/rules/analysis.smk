@@ -137,3 +137,47 @@ rule tables:
 rule figures:
     input:
         [f"{RESULTS}/figures/{n}{ext}" for n in study.figures for ext in FIGURE_EXTS],
+
+
+# A table or figure this study does not make (a misspelt name, or another profile's
+# output): stop with one line naming what it does make, instead of Snakemake's bare "No
+# rule to produce". Its output pattern leaves out every real output above, so it never
+# competes with their rules.
+_OUTPUTS = [f"{RESULTS}/tables/{n}{ext}" for n in study.tables for ext in TABLE_EXTS]
+_OUTPUTS += [f"{RESULTS}/figures/{n}{ext}" for n in study.figures for ext in FIGURE_EXTS]
+_OUTPUTS += [f"{RESULTS}/tables/mask-quality{ext}" for ext in (".md", ".csv", ".html")] if MASK_EVALS else []
+
+
+def unknown_output_error(wildcards):
+    import glob
+
+    import yaml
+
+    path = wildcards.unknown_output
+    owners = []                       # the profiles whose results folder holds the path
+    for f in sorted(glob.glob(os.path.join(workflow.basedir, "configs", "study", "*.yaml"))):
+        root = str((yaml.safe_load(open(f)) or {}).get("results") or "results")
+        if root != RESULTS and len(root) > len(RESULTS) and path.startswith(root + "/"):
+            owners.append(os.path.basename(f)[:-5])
+    if owners:
+        raise UserError(f"{path}: an output of another study profile (this one is {study.profile!r}, "
+                        f"results in {RESULTS}/); add " + " or ".join(f"--config profile={o}" for o in owners))
+    if not path.startswith(RESULTS + "/"):
+        raise UserError(f"{path}: not under this study's results folder {RESULTS}/ (profile "
+                        f"{study.profile!r}); another profile's outputs need --config profile=NAME")
+    made: dict = {}
+    for p in _OUTPUTS:
+        stem, ext = os.path.splitext(os.path.relpath(p, RESULTS))
+        made.setdefault(stem, []).append(ext[1:])
+    names = [f"{stem}.{{{','.join(exts)}}}" for stem, exts in sorted(made.items())]
+    raise UserError(f"{path}: not an output of study profile {study.profile!r}; valid: {', '.join(names)}")
+
+
+rule unknown_output:
+    input:
+        unknown_output_error,
+    output:
+        "{unknown_output}",
+    wildcard_constraints:
+        unknown_output="(?!(?:" + "|".join(re.escape(p) for p in _OUTPUTS) + ")$)"
+        r"(?:.+/)?(?:tables|figures)/[^/]+\.(?:md|tex|csv|html|png|pdf)",
