@@ -265,7 +265,7 @@ def _check_names(study: dict, tasks, where: str, baselines_dir: Path) -> None:
                 raise UserError(f"{where}: {at}.tasks: " + str(unknown("task", task, tasks)))
         for method in exp["methods"]:
             try:
-                method_mask_spec(method, provided)
+                method_mask_spec(method, provided, baselines_dir)
             except UserError as exc:
                 raise UserError(f"{where}: {at}.methods: {exc}") from None
             info = provided.get(method)
@@ -302,7 +302,7 @@ def _method_names() -> tuple[str, ...]:
     return tuple(method_names())
 
 
-def method_mask_spec(method: str, baselines=()) -> MaskSpec | None:
+def method_mask_spec(method: str, baselines=(), baselines_dir: Path = BASELINES_DIR) -> MaskSpec | None:
     """Check a method name; return its mask-model spec (None for baselines and methods
     without a mask model). `baselines`: the method names the study's baselines provide.
     UserError names the bad part and the valid choices."""
@@ -312,7 +312,7 @@ def method_mask_spec(method: str, baselines=()) -> MaskSpec | None:
         return None
     base, _ = split_method(method)
     if base not in _method_names():
-        folder = baseline_methods(baseline_names()).get(method)
+        folder = baseline_methods(baseline_names(baselines_dir), baselines_dir).get(method)
         if folder is not None:             # a baseline's method, its folder not enabled
             raise UserError(f"method {method!r} is the baseline baselines/{folder.name}/: "
                             f"add {folder.name} to the study's `baselines:` list")
@@ -347,7 +347,7 @@ def _expand_runs(study: dict, where: str, baselines_dir: Path = BASELINES_DIR) -
                                 f"({', '.join(diff)}); give them the same budget")
                         runs[key] = Run(**{**old.__dict__, "experiments": (*old.experiments, exp_name)})
                         continue
-                    mask = method_mask_spec(method, provided)
+                    mask = method_mask_spec(method, provided, baselines_dir)
                     runs[key] = Run(
                         task=task, method=method, seed=seed, settings=settings,
                         experiments=(exp_name,), baseline=method in provided,

@@ -101,7 +101,8 @@ def test_unlisted_baseline_folder_is_not_used(workflow_copy):
     result = subprocess.run([str(SNAKEMAKE), "-s", str(repo / "Snakefile"), "-d", str(repo.parent),
                              "-n", "--configfile", str(study)], capture_output=True, text=True, timeout=300)
     assert result.returncode != 0
-    assert "unknown method 'throwaway'" in result.stderr
+    assert ("experiments.b.methods: method 'throwaway' is the baseline baselines/throwaway/: "
+            "add throwaway to the study's `baselines:` list") in result.stderr
 
 
 @pytest.mark.slow
