@@ -146,7 +146,6 @@ def format_status(status: dict, jobs: int = 2) -> str:
 def _status(args) -> int:
     from analysis.study import load_study
     from sd.atomic import atomic_write_text
-
     from sd.errors import UserError
 
     if not Path(args.root).is_dir():     # a typo would read as "nothing started yet"

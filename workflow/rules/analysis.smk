@@ -150,13 +150,14 @@ _OUTPUTS += [f"{RESULTS}/tables/mask-quality{ext}" for ext in (".md", ".csv", ".
 
 def unknown_output_error(wildcards):
     import glob
+    from pathlib import Path
 
     import yaml
 
     path = wildcards.unknown_output
     owners = []                       # the profiles whose results folder holds the path
     for f in sorted(glob.glob(os.path.join(workflow.basedir, "configs", "study", "*.yaml"))):
-        root = str((yaml.safe_load(open(f)) or {}).get("results") or "results")
+        root = str((yaml.safe_load(Path(f).read_text()) or {}).get("results") or "results")
         if root != RESULTS and len(root) > len(RESULTS) and path.startswith(root + "/"):
             owners.append(os.path.basename(f)[:-5])
     if owners:
