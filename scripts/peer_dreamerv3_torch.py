@@ -106,9 +106,9 @@ PRINT_S = 30.0                             # seconds between progress lines
 def _sibling(name: str):
     """scripts/<name>.py, loaded by path (scripts/ is not a package, and the peer's checkout
     goes first on sys.path in the child)."""
-    from sd.runtime import load_file_module
+    from sd.runtime import load_sibling
 
-    return load_file_module(name, Path(__file__).resolve().parent / f"{name}.py")
+    return load_sibling(__file__, name)
 
 
 config_map = _sibling("peer_dreamerv3_torch_config")    # ours -> the peer's config keys

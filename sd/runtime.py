@@ -17,8 +17,8 @@ user has not chosen otherwise:
         large freed blocks are reused instead of page-faulted afresh every update (1.13x at
         size S); takes effect whenever it is called.
 
-Also here: `load_file_module`, how code under baselines/ (folders, not a package) is loaded
-by path, by the suite and by the baselines' own scripts.
+Also here: `load_file_module` and `load_sibling`, how code under baselines/ and scripts/
+(folders, not packages) is loaded by path, by the suite and by those files themselves.
 """
 from __future__ import annotations
 
@@ -44,6 +44,16 @@ def load_file_module(name: str, path):
             del sys.modules[name]
             raise
     return sys.modules[name]
+
+
+def load_sibling(anchor, name: str, module_name: str | None = None):
+    """The file `name`.py in the folder of the file `anchor` (pass `__file__`), loaded by
+    path as module `module_name` (default `name`): how a file of a baseline folder or of
+    scripts/ loads the files beside it without putting its folder on sys.path (where a
+    `train.py` of one folder would shadow another's)."""
+    from pathlib import Path
+
+    return load_file_module(module_name or name, Path(anchor).resolve().parent / f"{name}.py")
 
 
 def configure_process() -> dict:

@@ -3,7 +3,6 @@ random shift, frame stacks and sub-trajectory sampling, the consistency loss), M
 one-dimensional latent problem with a known best action, a tiny agent learning on a fixed
 dataset of a real env, and the script end to end through its real loop, with kill -9 and
 resume giving the logs of an uninterrupted run."""
-import importlib.util
 import json
 import os
 import signal
@@ -19,22 +18,14 @@ import yaml
 
 from sd.agent.replay import Replay
 from sd.agent.run import KILL_AT_STEP_ENV
+from sd.runtime import load_sibling
 from tests.helpers import rows
 
 FOLDER = Path(__file__).resolve().parent.parent / "baselines" / "tdmpc2"
 
 
-def _load(name: str, filename: str):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, FOLDER / filename)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
-T = _load("tdmpc2", "tdmpc2.py")
-SCRIPT = _load("tdmpc2_train_script", "train.py")
+T = load_sibling(FOLDER / "train.py", "tdmpc2")
+SCRIPT = load_sibling(FOLDER / "train.py", "train", "tdmpc2_train_script")
 
 TIMING = {"fps", "ups", "time", "time/act_ms"}
 # a tiny, cheap configuration: the paper's recipe with the tiny model, small batches, half

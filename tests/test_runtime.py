@@ -125,3 +125,17 @@ def test_load_file_module_loads_once_and_leaves_nothing_behind_on_failure(tmp_pa
     with pytest.raises(ValueError, match="broken file"):
         load_file_module("sd_test_bad_file", bad)
     assert "sd_test_bad_file" not in sys.modules
+
+
+def test_load_sibling_loads_the_file_beside_the_anchor_under_its_module_name(tmp_path):
+    import sys
+
+    from sd.runtime import load_sibling
+
+    (tmp_path / "helper.py").write_text("VALUE = 7\n")
+    anchor = tmp_path / "main.py"                 # need not exist: only its folder is used
+    try:
+        assert load_sibling(anchor, "helper", "sd_test_sibling").VALUE == 7
+        assert sys.modules["sd_test_sibling"].__file__ == str(tmp_path / "helper.py")
+    finally:
+        sys.modules.pop("sd_test_sibling", None)

@@ -29,9 +29,9 @@ DESCRIPTION = ("TD-MPC2 from pixels (Hansen et al., ICLR 2024): implicit world m
 def load_module(name: str):
     """tdmpc2.py / tdmpc2_loop.py of this folder by path (baselines/ is not a package, and
     putting the folder on sys.path would expose its `train` to other imports)."""
-    from sd.runtime import load_file_module
+    from sd.runtime import load_sibling
 
-    return load_file_module(name, HERE / f"{name}.py")
+    return load_sibling(__file__, name)
 
 
 def main(argv=None) -> int:
