@@ -12,8 +12,11 @@ machine it is on; the copies are what is left of a study when that machine is go
 --kind train-vs-test draws the pipeline's `train-vs-test` figure instead: each method's
 training-episode return (training videos) beside its test return (held-out videos).
 
-With --peer-check OURS,PEER it also writes <out>-peer-check.md, the same-configuration
+With --table it also writes <out>-table.md, the pipeline's final-performance table (the
+`final` tables: analysis.tables) of the same runs so far, each run's last evaluation step
+under it. With --peer-check OURS,PEER it writes <out>-peer-check.md, the same-configuration
 check of the pipeline's `kind: peer-check` tables (analysis/peer_check.py), so far.
+--budget N reads every run only up to env step N, as a study reads its runs up to its steps.
 """
 from __future__ import annotations
 
@@ -41,6 +44,28 @@ def run_records(root: Path) -> list[dict]:
             for task, method, seed, folder in paths.run_dirs(root, "eval.jsonl")]
 
 
+def write_table(data, methods, args, spec) -> Path:
+    """<out>-table.md: the final test return per method (mean ± SEM over its seeds), as the
+    pipeline's `final` tables, with where each run stands under it."""
+    from analysis import stats, tables
+    from sd.atomic import atomic_write_text
+
+    fraction = spec.final_fraction                  # the figures' and the pipeline's default
+    finals = stats.final_scores(data.evals, fraction)
+    summary = stats.summarize(finals)
+    reached = "; ".join(f"{r.method} seed {r.seed}: to {r.last_step:,} ({r.n_evals} evaluations)"
+                        for r in finals.itertuples(index=False))
+    notes = [stats.final_definition(fraction), "Cells: mean ± SEM over the seeds that have runs; "
+             "best mean per row in bold; – = no runs.", f"Each run's last evaluation step: {reached}.",
+             spec.footnote + (f"; read up to {args.budget:,} env steps" if args.budget else "") + "."]
+    table = tables.build_table(summary, title=args.title or f"Final test return, {args.task} (runs in progress)",
+                               methods=[m for m in methods if m in set(finals["method"])],
+                               tasks=[args.task], reference_columns=False, notes=notes)
+    path = Path(f"{args.out}-table.md")
+    atomic_write_text(path, tables.to_markdown(table))
+    return path
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", type=Path, required=True, help="a study's runs/ folder")
@@ -57,8 +82,11 @@ def main(argv=None) -> int:
                         + ") under this folder (same layout)")
     p.add_argument("--peer-check", default=None, metavar="OURS,PEER",
                    help="also write <out>-peer-check.md: OURS against PEER's seed range")
+    p.add_argument("--table", action="store_true",
+                   help="also write <out>-table.md: the final-performance table of these runs")
     p.add_argument("--budget", type=int, default=None,
-                   help="the peer check's budget in env steps (default: our last evaluation)")
+                   help="read each run only up to this env step, as a study reads its runs up to its "
+                        "steps (also the peer check's budget; default: every evaluation)")
     args = p.parse_args(argv)
     methods = args.methods.split(",")
     references = args.reference.split(",") if args.reference else []
@@ -68,7 +96,10 @@ def main(argv=None) -> int:
     pair = args.peer_check.split(",") if args.peer_check else None
     if pair is not None and (len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(methods)):
         p.error(f"--peer-check {args.peer_check}: two different methods of --methods ({args.methods}), as OURS,PEER")
-    records = [r for r in run_records(args.runs) if r["method"] in methods and r["task"] == args.task]
+    if args.budget is not None and args.budget <= 0:
+        p.error(f"--budget {args.budget}: must be a positive number of env steps")
+    records = [{**r, **({"steps": args.budget} if args.budget else {})}
+               for r in run_records(args.runs) if r["method"] in methods and r["task"] == args.task]
     if not records:
         print(f"no runs of {args.task} / {', '.join(methods)} with an eval.jsonl under {args.runs}",
               file=sys.stderr)
@@ -98,6 +129,8 @@ def main(argv=None) -> int:
         path = Path(f"{args.out}-peer-check.md")
         atomic_write_text(path, text)
         print(path)
+    if args.table:
+        print(write_table(data, methods, args, spec))
     if args.copy_evals:
         for r in records:
             dst = args.copy_evals / Path(r["dir"]).relative_to(args.runs)

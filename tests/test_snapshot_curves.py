@@ -62,3 +62,28 @@ def test_snapshot_of_unfinished_runs(tmp_path):
     none = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/walker-run",
                            "--methods", "dreamer", "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert none.returncode == 2 and len(none.stderr.strip().splitlines()) == 1
+
+
+def test_snapshot_table_of_runs_in_progress_read_up_to_a_budget(tmp_path):
+    runs = tmp_path / "runs"
+    shutil.copytree(DATA_RUNS, runs)
+    (runs / "dmc-cartpole-swingup" / "dreamer" / "seed0" / "done").unlink()   # still running
+    out = tmp_path / "curves"
+    evals = [json.loads(line) for line in
+             (runs / "dmc-cartpole-swingup" / "sd-gt" / "seed0" / "eval.jsonl").read_text().splitlines()]
+    budget = int(evals[len(evals) // 2]["step"])
+    kept = [r["return_mean"] for r in evals if int(r["step"]) <= budget]
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                           "--methods", "dreamer,sd-gt,tia", "--out", str(out), "--table",
+                           "--budget", str(budget)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    table = Path(f"{out}-table.md").read_text()
+    assert "| Task | Dreamer | SD^GT |" in table and "Cartpole" in table
+    assert f"sd-gt seed 0: to {budget:,} ({len(kept)} evaluations)" in table   # nothing past the budget
+    assert "dreamer seed 0: to" in table and f"read up to {budget:,} env steps" in table
+    assert "dreamer seed 0: running" in table                                  # the snapshot's state
+    assert "TIA" not in table.split("\n\n")[1]                                  # no runs: no column
+    wrong = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                            "--methods", "dreamer", "--out", str(out), "--budget", "0"],
+                           capture_output=True, text=True, timeout=300)
+    assert wrong.returncode == 2 and "--budget 0" in wrong.stderr.strip().splitlines()[-1]
