@@ -1,8 +1,8 @@
 # The paper's first claim at the CPU positive-control budget (issue 11, section 3), and the
 # baselines beside it (issues 12, 13): on cheetah-run with video backgrounds, does Dreamer
 # fall behind Dreamer* (the clean env), and does SD-GT keep up with Dreamer*? Experiment
-# `claim` first (snakemake -P to put it ahead), then `baselines` and `tdmpc2`: 12 new runs
-# (Dreamer* reused), ~30 core-hours, a study over several sessions.
+# `claim` first (snakemake -P to put it ahead), then `baselines`, `tia` and `tdmpc2`: 12 new
+# runs (Dreamer* reused), ~28 core-hours, a study over several sessions.
 #
 #   snakemake -j2 tables figures --config profile=cheetah-sd
 #   (a study that spans sessions: runs resume from their checkpoints)
@@ -50,8 +50,20 @@ experiments:
       the baselines on the DreamerV3 core (issue 12), distracted and clean (NAME-star), one
       seed each, at the same budget
     tasks: [dmc/cheetah-run]
-    methods: [dreamerpro, dreamerpro-star, repo, repo-star, tia, tia-star]
+    methods: [dreamerpro, dreamerpro-star, repo, repo-star]
     seeds: [0]
+  tia:
+    description: >-
+      TIA on the DreamerV3 core (issue 12), distracted and clean, one seed each, at half the
+      budget (40k env steps): its two world models make an update ~1.8x Dreamer's
+      (BENCHMARKS.md), so 80k takes ~4.3 h on one core, more than a session, whose processes
+      end with it; 40k (~2.1 h) fits one. `steps` is a resumable change: with the run
+      folders kept, steps: 80000 here extends them from their checkpoints
+    tasks: [dmc/cheetah-run]
+    methods: [tia, tia-star]
+    seeds: [0]
+    run:
+      steps: 40000
   tdmpc2:
     description: >-
       TD-MPC2 (issue 13), distracted and clean, one seed each, not the published recipe
@@ -73,17 +85,17 @@ experiments:
 tables:
   final:
     title: Final test return on cheetah-run, distracted (Dreamer* - clean env) (cheetah-sd profile)
-    experiments: [claim, baselines, tdmpc2]
+    experiments: [claim, baselines, tia, tdmpc2]
 figures:
   curves:
     kind: curves
     title: Test return on cheetah-run, distracted (Dreamer* - clean env)
-    experiments: [claim, baselines, tdmpc2]
+    experiments: [claim, baselines, tia, tdmpc2]
     reference: dreamerv3
   train-vs-test:
     kind: train-vs-test
     title: Training-video vs held-out-video return on cheetah-run (Dreamer* - clean env)
-    experiments: [claim, baselines, tdmpc2]
+    experiments: [claim, baselines, tia, tdmpc2]
   qualitative:
     kind: qualitative
     title: SD-GT reconstructions on distracted cheetah-run
