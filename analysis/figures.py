@@ -76,9 +76,18 @@ def render(data: Tidy, spec: FigureSpec, out_stem) -> list[Path]:
 
 # --- helpers ------------------------------------------------------------------------------
 
+# The clean-env twin of a method: dreamer-star (configs/methods.yaml), each baseline's NAME-star.
+STAR_SUFFIX = "-star"
+
+
 def _palette(spec: FigureSpec) -> dict:
-    colours = sns.color_palette("tab10", n_colors=max(10, len(spec.methods)))
-    return {spec.label(m): colours[i % len(colours)] for i, m in enumerate(spec.methods)}
+    """A colour per method: tab10's colours in the order the methods come, and a method's
+    clean-env twin (NAME-star) the lighter shade of NAME's (tab20's pairs), so each pair
+    reads as one method on two envs; never the same colour twice up to 10 base methods."""
+    pairs = sns.color_palette("tab20", n_colors=20)           # (dark, light) x 10 = tab10 + shades
+    bases = list(dict.fromkeys(m.removesuffix(STAR_SUFFIX) for m in spec.methods))
+    return {spec.label(m): pairs[(2 * bases.index(m.removesuffix(STAR_SUFFIX))) % 20 + m.endswith(STAR_SUFFIX)]
+            for m in spec.methods}
 
 
 def _with_labels(frame: pd.DataFrame, spec: FigureSpec) -> pd.DataFrame:
@@ -91,7 +100,8 @@ def _with_labels(frame: pd.DataFrame, spec: FigureSpec) -> pd.DataFrame:
 def _panels(n: int, *, ncols: int = 3, sharey=False):
     ncols = max(1, min(ncols, n))
     nrows = math.ceil(n / ncols) if n else 1
-    fig, axes = plt.subplots(nrows, ncols, figsize=(PANEL[0] * ncols, PANEL[1] * nrows),
+    scale = 1.6 if n == 1 else 1.0      # a lone panel beside a legend of ~10 methods: larger
+    fig, axes = plt.subplots(nrows, ncols, figsize=(PANEL[0] * ncols * scale, PANEL[1] * nrows * scale),
                              squeeze=False, sharey=sharey)
     flat = list(axes.flat)
     for ax in flat[n:]:

@@ -57,7 +57,7 @@ def write_table(data, methods, args, spec) -> Path:
                         for r in finals.itertuples(index=False))
     notes = [stats.final_definition(fraction), "Cells: mean ± SEM over the seeds that have runs; "
              "best mean per row in bold; – = no runs.", f"Each run's last evaluation step: {reached}.",
-             spec.footnote + (f"; read up to {args.budget:,} env steps" if args.budget else "") + "."]
+             f"Runs from {args.runs}" + (f", read up to {args.budget:,} env steps" if args.budget else "") + "."]
     table = tables.build_table(summary, title=args.title or f"Final test return, {args.task} (runs in progress)",
                                methods=[m for m in methods if m in set(finals["method"])],
                                tasks=[args.task], reference_columns=False, notes=notes)
@@ -108,8 +108,9 @@ def main(argv=None) -> int:
     if missing:        # a misspelt method, or runs not started yet: drawn without, said so
         print(f"warning: no runs of {', '.join(missing)} ({args.task}) with an eval.jsonl under "
               f"{args.runs}; the figure leaves {'it' if len(missing) == 1 else 'them'} out", file=sys.stderr)
-    state = "; ".join(f"{r['method']} seed {r['seed']}: {'finished' if r['done'] else 'running'}"
-                      for r in records)
+    state = "; ".join(f"{what}: " + ", ".join(f"{r['method']} seed {r['seed']}" for r in records if r["done"] == done)
+                      for what, done in (("finished", True), ("not done", False))
+                      if any(r["done"] == done for r in records))
     spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task} (runs in progress)",
                               methods=methods, tasks=[args.task], reference=references,
                               footnote=f"snapshot of {args.runs}: {state}")

@@ -238,3 +238,17 @@ def test_train_vs_test_draws_a_solid_test_and_a_dashed_training_curve():
     assert curves["-"] == [7.5, 9.0, 10.5]                    # test: the mean over the 2 seeds
     assert curves["--"] == [25.0, 60.0]                       # training: (50/3 + 100/3) / 2, (40 + 80) / 2
     assert {"Dreamer", "test", "training"} <= set(legend_names(fig))
+
+
+def test_palette_gives_every_method_its_own_colour_and_a_star_twin_the_lighter_shade():
+    methods = ["dreamer", "sd-gt", "dreamer-star", "dreamerpro", "dreamerpro-star", "repo", "repo-star",
+               "tia", "tia-star", "tdmpc2", "tdmpc2-star", "random"]      # 12 methods, 7 bases
+    spec = figures.FigureSpec(kind="curves", title="t", methods=methods, tasks=["dmc/cheetah-run"])
+    palette = figures._palette(spec)
+    colours = [palette[spec.label(m)] for m in methods]
+    assert len(set(colours)) == len(methods)                           # tab10 cycled would repeat
+    tab10 = figures.sns.color_palette("tab10", n_colors=10)
+    assert [palette[spec.label(m)] for m in ("dreamer", "sd-gt", "dreamerpro")] == tab10[:3]
+    for base in ("dreamer", "dreamerpro", "tdmpc2"):                    # twin: same hue, lighter
+        dark, light = np.array(palette[spec.label(base)]), np.array(palette[spec.label(base + "-star")])
+        assert light.sum() > dark.sum() and np.argmax(light) == np.argmax(dark)

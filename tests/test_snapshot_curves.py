@@ -81,7 +81,6 @@ def test_snapshot_table_of_runs_in_progress_read_up_to_a_budget(tmp_path):
     assert "| Task | Dreamer | SD^GT |" in table and "Cartpole" in table
     assert f"sd-gt seed 0: to {budget:,} ({len(kept)} evaluations)" in table   # nothing past the budget
     assert "dreamer seed 0: to" in table and f"read up to {budget:,} env steps" in table
-    assert "dreamer seed 0: running" in table                                  # the snapshot's state
     assert "TIA" not in table.split("\n\n")[1]                                  # no runs: no column
     wrong = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
                             "--methods", "dreamer", "--out", str(out), "--budget", "0"],
