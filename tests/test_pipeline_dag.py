@@ -96,6 +96,8 @@ def test_run_outside_the_study_is_refused(tmp_path):
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert result.returncode != 0
     assert "is not a run of study profile 'quick'" in result.stdout + result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith("error: results/runs/dmc-walker-run/dreamer/seed0 ")
+    assert "Traceback" not in result.stdout + result.stderr          # one line, not Snakemake's block
 
 
 @pytest.mark.parametrize("target, message", [
@@ -108,7 +110,8 @@ def test_an_output_the_study_does_not_make_names_the_ones_it_does(tmp_path, targ
     cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "-n", target]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert result.returncode != 0
-    assert message in result.stdout + result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith("error: " + message)   # one line, last
+    assert "Traceback" not in result.stdout + result.stderr
 
 
 @pytest.mark.skipif(shutil.which("sbatch") is not None, reason="checks planning off a cluster")

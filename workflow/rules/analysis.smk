@@ -161,17 +161,17 @@ def unknown_output_error(wildcards):
         if root != RESULTS and len(root) > len(RESULTS) and path.startswith(root + "/"):
             owners.append(os.path.basename(f)[:-5])
     if owners:
-        raise UserError(f"{path}: an output of another study profile (this one is {study.profile!r}, "
-                        f"results in {RESULTS}/); add " + " or ".join(f"--config profile={o}" for o in owners))
+        stop_with(f"{path}: an output of another study profile (this one is {study.profile!r}, "
+                  f"results in {RESULTS}/); add " + " or ".join(f"--config profile={o}" for o in owners))
     if not path.startswith(RESULTS + "/"):
-        raise UserError(f"{path}: not under this study's results folder {RESULTS}/ (profile "
-                        f"{study.profile!r}); another profile's outputs need --config profile=NAME")
+        stop_with(f"{path}: not under this study's results folder {RESULTS}/ (profile "
+                  f"{study.profile!r}); another profile's outputs need --config profile=NAME")
     made: dict = {}
     for p in _OUTPUTS:
         stem, ext = os.path.splitext(os.path.relpath(p, RESULTS))
         made.setdefault(stem, []).append(ext[1:])
     names = [f"{stem}.{{{','.join(exts)}}}" for stem, exts in sorted(made.items())]
-    raise UserError(f"{path}: not an output of study profile {study.profile!r}; valid: {', '.join(names)}")
+    stop_with(f"{path}: not an output of study profile {study.profile!r}; valid: {', '.join(names)}")
 
 
 rule unknown_output:

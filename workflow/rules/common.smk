@@ -17,12 +17,19 @@ wildcard_constraints:
     n=r"[0-9]+",
 
 
+def stop_with(message: str):
+    """End the whole Snakemake call with one line, `error: MESSAGE` (exit status 1), from
+    an input function that finds a target the study does not have. A UserError raised there
+    would be printed inside Snakemake's InputFunctionException block, with a traceback."""
+    sys.exit(f"error: {message}")
+
+
 def study_run(wildcards, method=None):
     """The study's Run for a {task}/{method}/seed{seed} path (a clear error otherwise).
     Baseline rules, whose method is literal in their output, pass it as `method`."""
     key = (wildcards.task, method or wildcards.method, int(wildcards.seed))
     if key not in RUNS_BY_PATH:
-        raise UserError(
+        stop_with(
             f"{RESULTS}/runs/{key[0]}/{key[1]}/seed{key[2]} is not a run of study profile "
             f"{study.profile!r}; add it to an experiment in configs/study/{study.profile}.yaml"
         )
