@@ -105,6 +105,8 @@ def test_run_outside_the_study_is_refused(tmp_path):
      "'quick'; valid: figures/dmc-curves.{png,pdf}, "),
     ("results/smoke/figures/dmc-curves.png", "results/smoke/figures/dmc-curves.png: an output of another "
      "study profile (this one is 'quick', results in results/); add --config profile=smoke"),
+    ("results/runs/dmc-cheetah-run/tia-star/seed0/done", "tia-star: a method of baselines/tia/, which "
+     "study profile 'quick' does not enable; add tia to `baselines:` in configs/study/quick.yaml"),
 ])
 def test_an_output_the_study_does_not_make_names_the_ones_it_does(tmp_path, target, message):
     cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "-n", target]

@@ -33,3 +33,31 @@ rule train:
     threads: study.config["train_threads"]
     shell:
         train_shell("{PYTHON} -m sd.cli train {params.mask_model}")
+
+
+# A run of a baseline whose folder this study does not enable (`baselines:`): that folder's
+# rules are not loaded, so Snakemake alone would say only "No rule to produce". Its method
+# names are literal here, so the rule competes with no other.
+def _idle_baselines() -> dict:
+    from analysis.baselines import baseline_methods
+    from analysis.study import baseline_names
+
+    every = baseline_methods(baseline_names())
+    return {m: info.name for m, info in every.items() if info.name not in study.baselines}
+
+
+_IDLE_BASELINES = _idle_baselines()
+
+if _IDLE_BASELINES:
+
+    rule baseline_not_enabled:
+        input:
+            lambda wc: stop_with(
+                f"{wc.method}: a method of baselines/{_IDLE_BASELINES[wc.method]}/, which study "
+                f"profile {study.profile!r} does not enable; add {_IDLE_BASELINES[wc.method]} to "
+                f"`baselines:` in configs/study/{study.profile}.yaml"
+            ),
+        output:
+            RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE,
+        wildcard_constraints:
+            method="|".join(map(re.escape, _IDLE_BASELINES)),
