@@ -78,16 +78,33 @@ def render(data: Tidy, spec: FigureSpec, out_stem) -> list[Path]:
 
 # The clean-env twin of a method: dreamer-star (configs/methods.yaml), each baseline's NAME-star.
 STAR_SUFFIX = "-star"
+# Base colours past tab10's ten (the paper's DMC figures have 12 base methods): Dark2 hues
+# unlike any of tab10's, then black.
+_MORE_COLOURS = ("#1b9e77", "#e6ab02", "#7570b3", "#a6761d", "#66a61e", "#000000")
 
 
 def _palette(spec: FigureSpec) -> dict:
-    """A colour per method: tab10's colours in the order the methods come, and a method's
-    clean-env twin (NAME-star) the lighter shade of NAME's (tab20's pairs), so each pair
-    reads as one method on two envs; never the same colour twice up to 10 base methods."""
-    pairs = sns.color_palette("tab20", n_colors=20)           # (dark, light) x 10 = tab10 + shades
-    bases = list(dict.fromkeys(m.removesuffix(STAR_SUFFIX) for m in spec.methods))
-    return {spec.label(m): pairs[(2 * bases.index(m.removesuffix(STAR_SUFFIX))) % 20 + m.endswith(STAR_SUFFIX)]
-            for m in spec.methods}
+    """A colour per method: tab10's colours (then _MORE_COLOURS) in the order the methods
+    come, and a method's clean-env twin NAME-star, when NAME is in the figure too, a lighter
+    shade of NAME's, so each pair reads as one method on two envs. Distinct up to 16 base
+    methods."""
+    from matplotlib.colors import to_rgb
+
+    colours = list(sns.color_palette("tab10", n_colors=10)) + [to_rgb(c) for c in _MORE_COLOURS]
+    methods = set(spec.methods)
+
+    def twin_of(m: str) -> str | None:
+        base = m.removesuffix(STAR_SUFFIX)
+        return base if base != m and base in methods else None
+
+    bases = list(dict.fromkeys(twin_of(m) or m for m in spec.methods))
+    palette = {}
+    for m in spec.methods:
+        colour = colours[bases.index(twin_of(m) or m) % len(colours)]
+        if twin_of(m):
+            colour = tuple(1 - 0.6 * (1 - c) for c in colour)     # 40% of the way to white
+        palette[spec.label(m)] = colour
+    return palette
 
 
 def _with_labels(frame: pd.DataFrame, spec: FigureSpec) -> pd.DataFrame:

@@ -21,6 +21,7 @@ check of the pipeline's `kind: peer-check` tables (analysis/peer_check.py), so f
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -44,6 +45,24 @@ def run_records(root: Path) -> list[dict]:
             for task, method, seed, folder in paths.run_dirs(root, "eval.jsonl")]
 
 
+def eval_every(run: Path) -> int | None:
+    """A run's evaluation interval: its config.yaml's eval_every, else the most common gap
+    between its evaluations (the peer's converted logs, copies without a config). With it a
+    budget keeps, as the pipeline does, a run's first evaluation at or past the budget: a
+    peer evaluated off our grid needs that one to be interpolated at the budget."""
+    import yaml
+
+    try:
+        every = (yaml.safe_load((run / "config.yaml").read_text()) or {}).get("eval_every")
+        if every:
+            return int(every)
+    except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError):
+        pass
+    steps = sorted({json.loads(line)["step"] for line in (run / "eval.jsonl").read_text().splitlines() if line.strip()})
+    gaps = [b - a for a, b in zip(steps, steps[1:])]
+    return max(set(gaps), key=gaps.count) if gaps else None
+
+
 def write_table(data, methods, args, spec) -> Path:
     """<out>-table.md: the final test return per method (mean ± SEM over its seeds), as the
     pipeline's `final` tables, with where each run stands under it."""
@@ -56,8 +75,8 @@ def write_table(data, methods, args, spec) -> Path:
     reached = "; ".join(f"{r.method} seed {r.seed}: to {r.last_step:,} ({r.n_evals} evaluations)"
                         for r in finals.itertuples(index=False))
     notes = [stats.final_definition(fraction), "Cells: mean ± SEM over the seeds that have runs; "
-             "best mean per row in bold; – = no runs.", f"Each run's last evaluation step: {reached}.",
-             f"Runs from {args.runs}" + (f", read up to {args.budget:,} env steps" if args.budget else "") + "."]
+             "best mean per row in bold; methods with no runs are left out.",
+             f"Each run's last evaluation step: {reached}.", spec.footnote + "."]
     table = tables.build_table(summary, title=args.title or f"Final test return, {args.task} (runs in progress)",
                                methods=[m for m in methods if m in set(finals["method"])],
                                tasks=[args.task], reference_columns=False, notes=notes)
@@ -98,7 +117,7 @@ def main(argv=None) -> int:
         p.error(f"--peer-check {args.peer_check}: two different methods of --methods ({args.methods}), as OURS,PEER")
     if args.budget is not None and args.budget <= 0:
         p.error(f"--budget {args.budget}: must be a positive number of env steps")
-    records = [{**r, **({"steps": args.budget} if args.budget else {})}
+    records = [{**r, **({"steps": args.budget, "eval_every": eval_every(Path(r["dir"]))} if args.budget else {})}
                for r in run_records(args.runs) if r["method"] in methods and r["task"] == args.task]
     if not records:
         print(f"no runs of {args.task} / {', '.join(methods)} with an eval.jsonl under {args.runs}",
@@ -113,7 +132,9 @@ def main(argv=None) -> int:
                       if any(r["done"] == done for r in records))
     spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task} (runs in progress)",
                               methods=methods, tasks=[args.task], reference=references,
-                              footnote=f"snapshot of {args.runs}: {state}")
+                              footnote=f"snapshot of {args.runs}"
+                                       + (f", read up to {args.budget:,} env steps" if args.budget else "")
+                                       + f": {state}")
     data = load_runs(records)
     for path in figures.render(data, spec, args.out):
         print(path)

@@ -53,7 +53,12 @@ def load_sibling(anchor, name: str, module_name: str | None = None):
     `train.py` of one folder would shadow another's)."""
     from pathlib import Path
 
-    return load_file_module(module_name or name, Path(anchor).resolve().parent / f"{name}.py")
+    path = Path(anchor).resolve().parent / f"{name}.py"
+    loaded = sys.modules.get(module_name or name)
+    if loaded is not None and Path(getattr(loaded, "__file__", None) or "").resolve() != path:
+        raise ImportError(f"module {module_name or name!r} is already {getattr(loaded, '__file__', loaded)!r}, "
+                          f"not {path}: pass load_sibling a module_name of its own")
+    return load_file_module(module_name or name, path)
 
 
 def configure_process() -> dict:

@@ -252,3 +252,21 @@ def test_palette_gives_every_method_its_own_colour_and_a_star_twin_the_lighter_s
     for base in ("dreamer", "dreamerpro", "tdmpc2"):                    # twin: same hue, lighter
         dark, light = np.array(palette[spec.label(base)]), np.array(palette[spec.label(base + "-star")])
         assert light.sum() > dark.sum() and np.argmax(light) == np.argmax(dark)
+    # a clean-env method without its distracted twin in the figure keeps the full colour
+    alone = figures.FigureSpec(kind="curves", title="t", methods=["dreamer-star", "dreamerv3-torch", "random"],
+                               tasks=["dmc/cheetah-run"])
+    assert figures._palette(alone)[alone.label("dreamer-star")] == tab10[0]
+
+
+@pytest.mark.parametrize("profile", sorted(p.stem for p in (Path(__file__).resolve().parent.parent
+                                                            / "configs" / "study").glob("*.yaml")))
+def test_every_figure_of_every_profile_gives_its_methods_distinct_colours(profile):
+    from analysis.study import load_study
+
+    study = load_study({"profile": profile})
+    for name, spec in study.figures.items():
+        methods = spec.get("methods") or list(dict.fromkeys(
+            m for e in spec["experiments"] for m in study.experiments[e]["methods"]))
+        fig = figures.FigureSpec(kind=spec["kind"], title=name, methods=methods, tasks=["dmc/cheetah-run"])
+        colours = list(figures._palette(fig).values())
+        assert len(set(colours)) == len(colours) == len(set(map(fig.label, methods))), (profile, name)

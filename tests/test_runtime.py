@@ -137,5 +137,12 @@ def test_load_sibling_loads_the_file_beside_the_anchor_under_its_module_name(tmp
     try:
         assert load_sibling(anchor, "helper", "sd_test_sibling").VALUE == 7
         assert sys.modules["sd_test_sibling"].__file__ == str(tmp_path / "helper.py")
+        other = tmp_path / "other"
+        other.mkdir()
+        (other / "helper.py").write_text("VALUE = 8\n")       # same module name, another file
+        with pytest.raises(ImportError, match="sd_test_sibling"):
+            load_sibling(other / "main.py", "helper", "sd_test_sibling")
+        with pytest.raises(ImportError, match="'json' is already"):       # a standard-library name
+            load_sibling(other / "main.py", "json")
     finally:
         sys.modules.pop("sd_test_sibling", None)

@@ -86,3 +86,19 @@ def test_snapshot_table_of_runs_in_progress_read_up_to_a_budget(tmp_path):
                             "--methods", "dreamer", "--out", str(out), "--budget", "0"],
                            capture_output=True, text=True, timeout=300)
     assert wrong.returncode == 2 and "--budget 0" in wrong.stderr.strip().splitlines()[-1]
+
+
+def test_budget_keeps_the_peer_evaluation_past_it_so_an_offset_grid_is_interpolated(tmp_path):
+    runs = tmp_path / "runs"
+    shutil.copytree(DATA_RUNS, runs)
+    for seed in (runs / "dmc-cartpole-swingup" / "sd-gt").glob("seed*"):      # the "peer": off our grid
+        rows = [json.loads(line) for line in (seed / "eval.jsonl").read_text().splitlines()]
+        (seed / "eval.jsonl").write_text("".join(json.dumps({**r, "step": r["step"] + 500 * (r["step"] > 0)}) + "\n"
+                                                 for r in rows))
+    out = tmp_path / "curves"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                           "--methods", "dreamer,sd-gt", "--out", str(out), "--peer-check", "dreamer,sd-gt",
+                           "--budget", "19000"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    row = next(line for line in Path(f"{out}-peer-check.md").read_text().splitlines() if line.startswith("| 19,000 |"))
+    assert "no peer" not in row and "(3)" in row.split("|")[3], row        # 18,500 and 19,500 both read

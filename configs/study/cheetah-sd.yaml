@@ -15,7 +15,7 @@
 # steps and nothing before them depends on the step budget; the analysis reads a run only up
 # to the study's budget). Per run on one core
 # of the 2-core machine ~2.5-3 h when the machine is quiet (BENCHMARKS.md; DreamerPro and
-# TIA ~4-4.5 h, TD-MPC2 ~2.5 h on the Zen 3 machine, ~4 h on the Xeon), two at a time. The paper: size S, train ratio 512, batch 16 x 64, 1M env steps, after
+# TIA ~4-4.5 h at 80k, so TIA runs to 40k here, TD-MPC2 ~2.5 h on the Zen 3 machine, ~4 h on the Xeon), two at a time. The paper: size S, train ratio 512, batch 16 x 64, 1M env steps, after
 # which Dreamer "fails across all tasks" (its DMC comparison with Dreamer; the curves'
 # numbers are not in its text, its tables give final returns only). A gap can show only
 # once Dreamer* has left the random level: here between 40k and 64k env steps (RESULTS.md,

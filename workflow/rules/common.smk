@@ -7,7 +7,10 @@ from sd.methods import method_names
 RUNS_BY_PATH = {(paths.task_slug(r.task), r.method, r.seed): r for r in study.runs.values()}
 
 # `{method}` of the generic `train` rule: a method of configs/methods.yaml, optionally
-# with @SPEC. Baselines' own rules match their literal name, so no rule is ambiguous.
+# with @SPEC. Baselines' own rules match their literal name, so no rule is ambiguous. Keep
+# it so: the input functions of `train`, the baseline rules and the fallbacks
+# (`baseline_not_enabled`, `unknown_output`) end the whole call (stop_with) for a target the
+# study does not have, where Snakemake would have tried another rule for the same file.
 SD_METHOD_REGEX = "(?:" + "|".join(map(re.escape, method_names())) + r")(?:@[a-z0-9_.\-]+)?"
 
 
