@@ -21,7 +21,6 @@ check of the pipeline's `kind: peer-check` tables (analysis/peer_check.py), so f
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -29,7 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from analysis import figures, paths  # noqa: E402
-from analysis.aggregate import load_runs  # noqa: E402
+from analysis.aggregate import load_runs, read_jsonl  # noqa: E402
 
 
 # A run folder's files that are worth keeping when the folder is gone, all small (an 80k-step
@@ -58,7 +57,7 @@ def eval_every(run: Path) -> int | None:
             return int(every)
     except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError):
         pass
-    steps = sorted({json.loads(line)["step"] for line in (run / "eval.jsonl").read_text().splitlines() if line.strip()})
+    steps = sorted({row["step"] for row in read_jsonl(run / "eval.jsonl")})
     gaps = [b - a for a, b in zip(steps, steps[1:])]
     return max(set(gaps), key=gaps.count) if gaps else None
 
