@@ -9,9 +9,9 @@
     mask_quality  the table of mask sources vs ground truth (from `sd masks eval`)
     pipeline   what the Snakemake rules run (workflow/scripts/ are thin wrappers)
     labels     display names of tasks and methods
-    reference  the paper's reported numbers (docs/design.md §8)
-    reference_curves/  published learning curves (official DreamerV3 on DMC vision) that
-               curves figures can draw beside ours (`reference: dreamerv3`)
+    reference  published numbers: the paper's reported ones (docs/design.md §8), and the
+               learning curves of reference_curves/ (official DreamerV3 and TD-MPC2 on
+               DMC) that curves figures draw beside ours (`reference: dreamerv3`)
 
 File writes go through sd.atomic (torch-free; every output mode 0644).
 

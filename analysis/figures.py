@@ -29,9 +29,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 
-from analysis import labels, stats  # noqa: E402
+from analysis import labels, reference, stats  # noqa: E402
 from sd import atomic  # noqa: E402
-from sd.methods import split_method  # noqa: E402
+from sd.methods import split_method, twin_base  # noqa: E402
 from analysis.aggregate import Tidy  # noqa: E402
 
 FORMATS = (".png", ".pdf")
@@ -49,7 +49,7 @@ class FigureSpec:
     footnote: str = ""                  # budget line(s), printed small under the figure
     run_dirs: dict | None = None        # (task, method, seed) -> run dir (qualitative)
     reference: str | list | tuple | None = None   # published curves drawn beside ours (curves):
-                                        # a name of REFERENCES or a list of them
+                                        # a name of analysis.reference.REFERENCES or a list
     pretrained: tuple = ()              # mask models with pretrained weights (labels; the
                                         # rest of analysis.labels.OFFLINE_CAPABLE are offline)
 
@@ -76,8 +76,6 @@ def render(data: Tidy, spec: FigureSpec, out_stem) -> list[Path]:
 
 # --- helpers ------------------------------------------------------------------------------
 
-# The clean-env twin of a method: dreamer-star (configs/methods.yaml), each baseline's NAME-star.
-STAR_SUFFIX = "-star"
 # Base colours past tab10's ten (the paper's DMC figures have 12 base methods): Dark2 hues
 # unlike any of tab10's, then black.
 _MORE_COLOURS = ("#1b9e77", "#e6ab02", "#7570b3", "#a6761d", "#66a61e", "#000000")
@@ -94,8 +92,8 @@ def _palette(spec: FigureSpec) -> dict:
     methods = set(spec.methods)
 
     def twin_of(m: str) -> str | None:
-        base = m.removesuffix(STAR_SUFFIX)
-        return base if base != m and base in methods else None
+        base = twin_base(m)
+        return base if base in methods else None
 
     bases = list(dict.fromkeys(twin_of(m) or m for m in spec.methods))
     palette = {}
@@ -203,7 +201,7 @@ def _return_curves(frame: pd.DataFrame, spec: FigureSpec, *, ylabel: str, style=
                          errorbar="se", ax=ax, linewidth=1.5)
             ax.set_xlabel("env steps")
             ax.set_ylabel(ylabel)
-            for name in reference_names(spec.reference) if references else ():
+            for name in reference.reference_names(spec.reference) if references else ():
                 _reference_curves(ax, name, task, float(sel.step.max()))
         ax.set_title(labels.task_label(task), fontsize=10)
     return _finish(fig, axes, spec)
@@ -254,39 +252,11 @@ def draw_train_vs_test(data: Tidy, spec: FigureSpec):
                           style="episodes", style_order=["test", "training"])
 
 
-REFERENCE_DIR = Path(__file__).resolve().parent / "reference_curves"
-REFERENCES = {
-    # name -> (file, legend label, line colour): each file's "source" and "what" say where
-    # its numbers come from and what x and y are (x always env steps = frames here)
-    "dreamerv3": ("dreamerv3_dmcvision.json",
-                  "DreamerV3 official (clean, size S, ratio 512; 5 seeds, min-max)", "0.3"),
-    "tdmpc2-pixels": ("tdmpc2_pixels_dmc.json",
-                      "TD-MPC2 official, pixels (clean; 3 seeds, min-max)", "tab:brown"),
-}
-
-
-def reference_names(reference) -> tuple[str, ...]:
-    """A figure's `reference:` (None, a name, or a list of names) as a tuple of names."""
-    if not reference:
-        return ()
-    return (reference,) if isinstance(reference, str) else tuple(reference)
-
-
-def reference_curves(name: str, task: str) -> pd.DataFrame:
-    """Published per-seed curves of `task` as a tidy frame (seed, step, return); empty when
-    the reference has no such task."""
-    file = REFERENCES[name][0]
-    table = __import__("json").loads((REFERENCE_DIR / file).read_text())["tasks"].get(task, {})
-    rows = [{"seed": seed, "step": x, "return": y}
-            for seed, curve in table.items() for x, y in zip(curve["steps"], curve["returns"])]
-    return pd.DataFrame(rows, columns=["seed", "step", "return"])
-
-
 def _reference_curves(ax, name: str, task: str, last_step: float) -> None:
     """Mean and min-max band of the reference's seeds, up to its first point past our last
     evaluation (references are binned coarsely: DreamerV3's scores every 30k env steps,
     TD-MPC2's every 200k)."""
-    curves = reference_curves(name, task)
+    curves = reference.reference_curves(name, task)
     if curves.empty:
         return
     steps = np.sort(curves.step.unique())
@@ -298,7 +268,7 @@ def _reference_curves(ax, name: str, task: str, last_step: float) -> None:
     if not len(sel):
         return
     lo, hi, mean = sel.min(), sel.max(), sel.mean()
-    _, label, colour = REFERENCES[name]
+    _, label, colour = reference.REFERENCES[name]
     ax.fill_between(mean.index, lo.values, hi.values, color=colour, alpha=0.15, linewidth=0)
     ax.plot(mean.index, mean.values, color=colour, linestyle="--", linewidth=1.2,
             marker="o", markersize=3, label=label)

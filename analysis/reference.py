@@ -1,6 +1,15 @@
-"""The paper's reported final performance (docs/design.md §8: 1M env steps, mean +- SEM over
-4 seeds; Tables 1 and 2 of the paper). Shown as "paper" columns beside ours in tables
-with `reference: true`."""
+"""Published numbers to set ours against:
+
+- the paper's reported final performance (docs/design.md §8: 1M env steps, mean +- SEM over
+  4 seeds; Tables 1 and 2 of the paper), shown as "paper" columns beside ours in tables
+  with `reference: true`;
+- published learning curves (reference_curves/*.json: the official DreamerV3 and TD-MPC2
+  on DMC), drawn beside ours in curves figures with `reference: NAME`.
+"""
+import json
+from pathlib import Path
+
+import pandas as pd
 
 # task -> method -> (mean, SEM)
 PAPER = {
@@ -33,3 +42,33 @@ def paper_value(task: str, method: str):
 
 def paper_methods() -> set[str]:
     return {m for row in PAPER.values() for m in row}
+
+
+# --- published learning curves ---------------------------------------------------------
+
+REFERENCE_DIR = Path(__file__).resolve().parent / "reference_curves"
+REFERENCES = {
+    # name -> (file, legend label, line colour): each file's "source" and "what" say where
+    # its numbers come from and what x and y are (x always env steps = frames here)
+    "dreamerv3": ("dreamerv3_dmcvision.json",
+                  "DreamerV3 official (clean, size S, ratio 512; 5 seeds, min-max)", "0.3"),
+    "tdmpc2-pixels": ("tdmpc2_pixels_dmc.json",
+                      "TD-MPC2 official, pixels (clean; 3 seeds, min-max)", "tab:brown"),
+}
+
+
+def reference_names(reference) -> tuple[str, ...]:
+    """A figure's `reference:` (None, a name, or a list of names) as a tuple of names."""
+    if not reference:
+        return ()
+    return (reference,) if isinstance(reference, str) else tuple(reference)
+
+
+def reference_curves(name: str, task: str) -> pd.DataFrame:
+    """Published per-seed curves of `task` as a tidy frame (seed, step, return); empty when
+    the reference has no such task."""
+    file = REFERENCES[name][0]
+    table = json.loads((REFERENCE_DIR / file).read_text())["tasks"].get(task, {})
+    rows = [{"seed": seed, "step": x, "return": y}
+            for seed, curve in table.items() for x, y in zip(curve["steps"], curve["returns"])]
+    return pd.DataFrame(rows, columns=["seed", "step", "return"])

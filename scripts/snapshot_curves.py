@@ -27,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from analysis import figures, paths  # noqa: E402
+from analysis import figures, labels, paths, reference  # noqa: E402
 from analysis.aggregate import load_runs, read_jsonl  # noqa: E402
 
 
@@ -78,7 +78,8 @@ def write_table(data, methods, args, spec) -> Path:
              f"Each run's last evaluation step: {reached}.", spec.footnote + "."]
     table = tables.build_table(summary, title=args.title or f"Final test return, {args.task} (runs in progress)",
                                methods=[m for m in methods if m in set(finals["method"])],
-                               tasks=[args.task], reference_columns=False, notes=notes)
+                               tasks=[args.task], reference_columns=False, notes=notes,
+                               pretrained=spec.pretrained)
     path = Path(f"{args.out}-table.md")
     atomic_write_text(path, tables.to_markdown(table))
     return path
@@ -90,7 +91,7 @@ def main(argv=None) -> int:
     p.add_argument("--task", required=True, help="task of the panel, e.g. dmc/cheetah-run")
     p.add_argument("--methods", required=True, help="comma-separated, in legend order")
     p.add_argument("--reference", default=None, metavar="NAME[,NAME]",
-                   help=f"published curves beside ours (curves): {', '.join(sorted(figures.REFERENCES))}")
+                   help=f"published curves beside ours (curves): {', '.join(sorted(reference.REFERENCES))}")
     p.add_argument("--kind", choices=("curves", "train-vs-test"), default="curves",
                    help="the figure kind (analysis/figures.py; default curves)")
     p.add_argument("--title", default=None)
@@ -105,12 +106,20 @@ def main(argv=None) -> int:
     p.add_argument("--budget", type=int, default=None,
                    help="read each run only up to this env step, as a study reads its runs up to its "
                         "steps (also the peer check's budget; default: every evaluation)")
+    p.add_argument("--pretrained", default="", metavar="MODEL[,MODEL]",
+                   help="mask models whose pretrained weights the runs used, as the study's "
+                        "masks.weights says; a run of "
+                        f"{', '.join(labels.OFFLINE_CAPABLE)} not listed is labelled (offline)")
     args = p.parse_args(argv)
     methods = args.methods.split(",")
+    pretrained = tuple(m for m in args.pretrained.split(",") if m)
+    if bad := [m for m in pretrained if m not in labels.OFFLINE_CAPABLE]:
+        p.error(f"--pretrained {bad[0]}: not a mask model with optional weights; valid: "
+                f"{', '.join(labels.OFFLINE_CAPABLE)}")
     references = args.reference.split(",") if args.reference else []
-    bad = [r for r in references if r not in figures.REFERENCES]
+    bad = [r for r in references if r not in reference.REFERENCES]
     if bad:
-        p.error(f"--reference {bad[0]}: not a reference; valid: {', '.join(sorted(figures.REFERENCES))}")
+        p.error(f"--reference {bad[0]}: not a reference; valid: {', '.join(sorted(reference.REFERENCES))}")
     pair = args.peer_check.split(",") if args.peer_check else None
     if pair is not None and (len(pair) != 2 or pair[0] == pair[1] or not set(pair) <= set(methods)):
         p.error(f"--peer-check {args.peer_check}: two different methods of --methods ({args.methods}), as OURS,PEER")
@@ -131,6 +140,7 @@ def main(argv=None) -> int:
                       if any(r["done"] == done for r in records))
     spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task} (runs in progress)",
                               methods=methods, tasks=[args.task], reference=references,
+                              pretrained=pretrained,
                               footnote=f"snapshot of {args.runs}"
                                        + (f", read up to {args.budget:,} env steps" if args.budget else "")
                                        + f": {state}")

@@ -83,6 +83,23 @@ def split_method(name: str) -> tuple[str, str | None]:
     return base, model or None
 
 
+# A method's clean-env twin (the paper's Dreamer*, trained and tested without distractions) is
+# its name plus this suffix: dreamer-star in configs/methods.yaml, NAME-star for each
+# baseline folder's NAME. These two functions are the only places that spell it.
+CLEAN_TWIN_SUFFIX = "-star"
+
+
+def clean_twin(name: str) -> str:
+    """`repo` -> `repo-star`: the method name of `name` on the clean env."""
+    return f"{name}{CLEAN_TWIN_SUFFIX}"
+
+
+def twin_base(name: str) -> str | None:
+    """`repo-star` -> `repo`; None for a name that is not a clean-env twin."""
+    base = str(name).removesuffix(CLEAN_TWIN_SUFFIX)
+    return base if base != name else None
+
+
 def method_table() -> dict[str, dict]:
     """The rows of configs/methods.yaml by base name."""
     return _method_table()

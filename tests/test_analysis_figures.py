@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis import figures, labels, pipeline
+from analysis import figures, labels, pipeline, reference
 from analysis.aggregate import discover_runs, load_runs
 
 DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
@@ -117,7 +117,7 @@ def test_curves_draw_the_official_reference_up_to_past_our_last_step(data):
     evaluation (19,000 steps here -> only the 30k bin)."""
     import json
 
-    table = json.loads((figures.REFERENCE_DIR / "dreamerv3_dmcvision.json").read_text())
+    table = json.loads((reference.REFERENCE_DIR / "dreamerv3_dmcvision.json").read_text())
     seeds = table["tasks"]["dmc/cartpole-swingup"]
     assert len(seeds) == 5
     first = [curve["returns"][0] for curve in seeds.values()]
@@ -133,7 +133,7 @@ def test_curves_draw_the_official_reference_up_to_past_our_last_step(data):
     assert any(name.startswith("DreamerV3 official") for name in legend_names(fig))
     # a task the reference does not have gets no reference line
     fig_spec = spec("curves", ["dreamer"], ["dmc/cartpole-swingup"])
-    assert figures.reference_curves("dreamerv3", "metaworld/door-open").empty
+    assert reference.reference_curves("dreamerv3", "metaworld/door-open").empty
 
 
 def test_curves_draw_several_references_each_within_twice_our_range(data):
@@ -145,12 +145,12 @@ def test_curves_draw_several_references_each_within_twice_our_range(data):
     import dataclasses
     import json
 
-    table = json.loads((figures.REFERENCE_DIR / "tdmpc2_pixels_dmc.json").read_text())
+    table = json.loads((reference.REFERENCE_DIR / "tdmpc2_pixels_dmc.json").read_text())
     cheetah = table["tasks"]["dmc/cheetah-run"]
     assert sorted(cheetah) == ["seed1", "seed2", "seed3"]
     assert cheetah["seed1"]["steps"][:3] == [0, 200_000, 400_000] and cheetah["seed1"]["returns"][1] == 300.5
-    assert figures.reference_curves("tdmpc2-pixels", "dmc/cartpole-swingup").empty   # not in its set
-    assert figures.reference_names(None) == () and figures.reference_names("dreamerv3") == ("dreamerv3",)
+    assert reference.reference_curves("tdmpc2-pixels", "dmc/cartpole-swingup").empty   # not in its set
+    assert reference.reference_names(None) == () and reference.reference_names("dreamerv3") == ("dreamerv3",)
 
     fig_spec = spec("curves", ["dreamer"], ["dmc/cartpole-swingup"])
     fig_spec.reference = ["dreamerv3", "tdmpc2-pixels"]
@@ -184,9 +184,9 @@ def test_the_schema_names_every_reference():
 
     schema = yaml.safe_load((Path(__file__).resolve().parent.parent / "workflow" / "schemas"
                              / "study.schema.yaml").read_text())
-    assert sorted(schema["$defs"]["reference_name"]["enum"]) == sorted(figures.REFERENCES)
-    for file, label, colour in figures.REFERENCES.values():
-        meta = __import__("json").loads((figures.REFERENCE_DIR / file).read_text())
+    assert sorted(schema["$defs"]["reference_name"]["enum"]) == sorted(reference.REFERENCES)
+    for file, label, colour in reference.REFERENCES.values():
+        meta = __import__("json").loads((reference.REFERENCE_DIR / file).read_text())
         assert meta["source"] and "x = env steps" in meta["what"]
 
 

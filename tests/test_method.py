@@ -14,6 +14,7 @@ from sd.method import (
     load_method,
     method_names,
 )
+from sd.methods import clean_twin, twin_base
 
 B, T, H, W, F = 2, 3, 4, 4, 8
 
@@ -87,6 +88,21 @@ def test_method_wiring_matches_design_table(name, expect):
     spec = load_method(name)
     for key, value in expect.items():
         assert getattr(spec, key) == value, (name, key)
+
+
+def test_clean_twins_in_the_method_table_differ_from_their_base_only_by_env():
+    # the `-star` convention (sd.methods.clean_twin): the figures shade NAME-star as NAME on
+    # the clean env, and baselines build NAME-star's spec from it, so a row named NAME-star
+    # must be NAME's wiring with env=clean
+    twins = [name for name in method_names() if twin_base(name)]
+    assert "dreamer-star" in twins
+    for name in twins:
+        base, twin = load_method(twin_base(name)), load_method(name)
+        assert clean_twin(twin_base(name)) == name
+        assert (base.env, twin.env) == ("distracted", "clean"), name
+        differ = {k for k, v in twin.to_dict().items() if base.to_dict()[k] != v}
+        assert differ <= {"name", "description", "env"}, (name, differ)
+    assert twin_base("dreamer") is None and twin_base("sd-approx@persam-1") is None
 
 
 def test_mask_model_override_and_errors():

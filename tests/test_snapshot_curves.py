@@ -88,6 +88,27 @@ def test_snapshot_table_of_runs_in_progress_read_up_to_a_budget(tmp_path):
     assert wrong.returncode == 2 and "--budget 0" in wrong.stderr.strip().splitlines()[-1]
 
 
+def test_snapshot_labels_an_offline_mask_model_unless_said_pretrained(tmp_path):
+    # a SegFormer run is labelled (offline) unless --pretrained says its weights were the
+    # pretrained ones, as the pipeline's tables read masks.weights
+    runs = tmp_path / "runs"
+    task_dir = runs / "dmc-cartpole-swingup"
+    shutil.copytree(DATA_RUNS / "dmc-cartpole-swingup" / "sd-gt", task_dir / "sd-approx@segformer-1")
+    tables = {}
+    for pretrained in ([], ["--pretrained", "segformer"]):
+        out = tmp_path / f"curves{len(pretrained)}"
+        proc = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                               "--methods", "sd-approx@segformer-1", "--out", str(out), "--table", *pretrained],
+                              capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        tables[bool(pretrained)] = Path(f"{out}-table.md").read_text()
+    assert "(offline)" in tables[False] and "(offline)" not in tables[True]
+    wrong = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                            "--methods", "sd-approx@segformer-1", "--out", str(tmp_path / "x"),
+                            "--pretrained", "persam"], capture_output=True, text=True, timeout=300)
+    assert wrong.returncode == 2 and "--pretrained persam" in wrong.stderr.strip().splitlines()[-1]
+
+
 def test_budget_keeps_the_peer_evaluation_past_it_so_an_offset_grid_is_interpolated(tmp_path):
     runs = tmp_path / "runs"
     shutil.copytree(DATA_RUNS, runs)

@@ -25,12 +25,12 @@ from typing import Callable
 
 from sd.agent.core_baselines import build_core_baseline, resolve_hyper  # noqa: F401 (resolve_hyper: for baseline code)
 from sd.errors import exit_code, unknown
-from sd.methods import MethodSpec, check_method
+from sd.methods import MethodSpec, check_method, clean_twin, twin_base
 
 
 def method_names(name: str) -> tuple[str, str]:
     """The method names a baseline folder provides: itself (distracted) and NAME-star (clean)."""
-    return name, f"{name}-star"
+    return name, clean_twin(name)
 
 
 def baseline_spec(method: str, name: str, description: str, **fields) -> MethodSpec:
@@ -39,7 +39,7 @@ def baseline_spec(method: str, name: str, description: str, **fields) -> MethodS
     DreamerV3's (raw encoder input and RGB target, no masks)."""
     if method not in method_names(name):
         raise unknown(f"method of baseline {name}", method, method_names(name))
-    values = dict(env="clean" if method.endswith("-star") else "distracted", encoder_input="raw",
+    values = dict(env="clean" if twin_base(method) else "distracted", encoder_input="raw",
                   rgb_target="raw", mask_source="none", mask_model=None, mask_head=False,
                   head_stop_grad=True, selective_l2=False, relevance="default")
     values.update(fields)

@@ -112,9 +112,9 @@ def method_agent(method: str, cfg):
     from sd.agent.core_baselines import (BASELINES_DIR, build_core_baseline, core_baseline_names,
                                          load_core_baseline)
     from sd.errors import UserError
-    from sd.methods import load_method
+    from sd.methods import load_method, twin_base
 
-    base = method.removesuffix("-star")
+    base = twin_base(method) or method
     if not (BASELINES_DIR / base / "train.py").is_file():
         try:
             return load_method(method), Agent

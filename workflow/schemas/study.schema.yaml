@@ -152,7 +152,7 @@ $defs:
     uniqueItems: true
     items: {type: integer, minimum: 0}
   reference_name:
-    enum: [dreamerv3, tdmpc2-pixels]     # analysis.figures.REFERENCES
+    enum: [dreamerv3, tdmpc2-pixels]     # analysis.reference.REFERENCES
   names:
     type: array
     minItems: 1
