@@ -116,6 +116,19 @@ def test_an_output_the_study_does_not_make_names_the_ones_it_does(tmp_path, targ
     assert "Traceback" not in result.stdout + result.stderr
 
 
+def test_an_absolute_target_is_told_its_relative_name(tmp_path):
+    # Snakemake matches targets against the rules' relative outputs, so an absolute path to
+    # a real output would otherwise be "not under this study's results folder"
+    target = tmp_path / "results" / "figures" / "dmc-curves.png"
+    cmd = [str(SNAKEMAKE), "-s", str(REPO / "Snakefile"), "-d", str(tmp_path), "-n", str(target)]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert result.returncode != 0
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"error: {target}: an absolute path; ") and last.endswith(
+        ": ask for results/figures/dmc-curves.png"), last
+    assert "Traceback" not in result.stdout + result.stderr
+
+
 @pytest.mark.skipif(shutil.which("sbatch") is not None, reason="checks planning off a cluster")
 def test_slurm_profile_plans_the_paper_study(tmp_path):
     # A dry run does not start the SLURM executor, so it needs no sbatch/sinfo/sacct:

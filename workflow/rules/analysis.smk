@@ -155,6 +155,10 @@ def unknown_output_error(wildcards):
     import yaml
 
     path = wildcards.unknown_output
+    if os.path.isabs(path):           # rules match paths relative to the working directory
+        rel = os.path.relpath(path)
+        stop_with(f"{path}: an absolute path; this workflow's outputs are named relative to "
+                  f"the working directory {os.getcwd()}" + ("" if rel.startswith("..") else f": ask for {rel}"))
     owners = []                       # the profiles whose results folder holds the path
     for f in sorted(glob.glob(os.path.join(workflow.basedir, "configs", "study", "*.yaml"))):
         root = str((yaml.safe_load(Path(f).read_text()) or {}).get("results") or "results")
