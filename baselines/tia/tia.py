@@ -23,7 +23,8 @@ features, while the distractor's features are trained to defeat it:
 
 Every Gaussian image/reward likelihood here uses the core's convention (squared error
 summed over pixels, = 2x the unit-variance Gaussian NLL up to a constant), so the
-original's relative scales carry over unchanged.
+original's relative scales of these terms carry over unchanged (against the KL they
+weigh 2x: README, Loss terms).
 
 Loss terms added to the core's (names -> scales in agent.loss_scales, set by train.py):
   tia_joint        composite reconstruction          (B, T)   scale: the core's "image"
