@@ -44,22 +44,55 @@ def run_records(root: Path) -> list[dict]:
             for task, method, seed, folder in paths.run_dirs(root, "eval.jsonl")]
 
 
+def run_config(run: Path) -> dict:
+    """A run's config.yaml, or {} where it has none (the peer's converted logs) or it is unreadable."""
+    import yaml
+
+    try:
+        config = yaml.safe_load((run / "config.yaml").read_text())
+    except (OSError, yaml.YAMLError):
+        return {}
+    return config if isinstance(config, dict) else {}
+
+
 def eval_every(run: Path) -> int | None:
     """A run's evaluation interval: its config.yaml's eval_every, else the most common gap
     between its evaluations (the peer's converted logs, copies without a config). With it a
     budget keeps, as the pipeline does, a run's first evaluation at or past the budget: a
     peer evaluated off our grid needs that one to be interpolated at the budget."""
-    import yaml
-
     try:
-        every = (yaml.safe_load((run / "config.yaml").read_text()) or {}).get("eval_every")
-        if every:
-            return int(every)
-    except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError):
+        if every := int(run_config(run).get("eval_every") or 0):
+            return every
+    except (TypeError, ValueError):
         pass
     steps = sorted({row["step"] for row in read_jsonl(run / "eval.jsonl")})
     gaps = [b - a for a, b in zip(steps, steps[1:])]
     return max(set(gaps), key=gaps.count) if gaps else None
+
+
+def run_state(records: list[dict], budget: int | None) -> str:
+    """Where the runs stand, for the footnote: the ones whose evaluations stop short of the
+    budget (without one: of their config's steps), each with its last evaluation and
+    whether it finished (`done`; a copy of a finished run has none, so a copy that reached
+    its steps counts as there). Otherwise "every run to N"."""
+    short = []
+    for r in records:
+        run = Path(r["dir"])
+        steps = [int(row["step"]) for row in read_jsonl(run / "eval.jsonl")]
+        try:
+            target = budget or int(run_config(run).get("steps") or 0) or None
+        except (TypeError, ValueError):
+            target = None
+        if steps and target and max(steps) >= target:
+            continue
+        if target is None and r["done"]:
+            continue
+        short.append(f"{r['method']} seed {r['seed']} to {max(steps, default=0):,}"
+                     + (" (finished)" if r["done"] else ""))
+    if not short:
+        return f"every run to {budget:,} env steps" if budget else "every run to its steps"
+    return ("short of " + (f"{budget:,} env steps" if budget else "their steps") + ": "
+            + ", ".join(short))
 
 
 def write_table(data, methods, args, spec) -> Path:
@@ -135,15 +168,13 @@ def main(argv=None) -> int:
     if missing:        # a misspelt method, or runs not started yet: drawn without, said so
         print(f"warning: no runs of {', '.join(missing)} ({args.task}) with an eval.jsonl under "
               f"{args.runs}; the figure leaves {'it' if len(missing) == 1 else 'them'} out", file=sys.stderr)
-    state = "; ".join(f"{what}: " + ", ".join(f"{r['method']} seed {r['seed']}" for r in records if r["done"] == done)
-                      for what, done in (("finished", True), ("not done", False))
-                      if any(r["done"] == done for r in records))
+    state = run_state(records, args.budget)
     spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task} (runs in progress)",
                               methods=methods, tasks=[args.task], reference=references,
                               pretrained=pretrained,
                               footnote=f"snapshot of {args.runs}"
                                        + (f", read up to {args.budget:,} env steps" if args.budget else "")
-                                       + f": {state}")
+                                       + f"; {state}")
     data = load_runs(records)
     for path in figures.render(data, spec, args.out):
         print(path)

@@ -81,6 +81,23 @@ def test_snapshot_table_of_runs_in_progress_read_up_to_a_budget(tmp_path):
     assert "| Task | Dreamer | SD^GT |" in table and "Cartpole" in table
     assert f"sd-gt seed 0: to {budget:,} ({len(kept)} evaluations)" in table   # nothing past the budget
     assert "dreamer seed 0: to" in table and f"read up to {budget:,} env steps" in table
+    # the footnote names the runs that stop short of the budget, not the ones without `done`
+    # (dreamer seed 0 here: a copy of a run that got there has none)
+    assert f"every run to {budget:,} env steps" in table
+    for seed, done in ((1, False), (2, True)):        # stopped early; finished at a smaller budget
+        run = runs / "dmc-cartpole-swingup" / "sd-gt" / f"seed{seed}"
+        rows = (run / "eval.jsonl").read_text().splitlines()
+        (run / "eval.jsonl").write_text("".join(r + "\n" for r in rows if json.loads(r)["step"] <= 5000))
+        (run / "done").unlink(missing_ok=True)
+        if done:
+            (run / "done").write_text("")
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
+                           "--methods", "dreamer,sd-gt", "--out", str(out), "--table",
+                           "--budget", str(budget)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    table = Path(f"{out}-table.md").read_text()
+    assert (f"short of {budget:,} env steps: sd-gt seed 1 to 5,000, sd-gt seed 2 to 5,000 (finished)."
+            in table.replace("\n", " ")), table
     assert "TIA" not in table.split("\n\n")[1]                                  # no runs: no column
     wrong = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
                             "--methods", "dreamer", "--out", str(out), "--budget", "0"],
