@@ -55,6 +55,14 @@ class Table:
         return value >= max(v for v in peers if _finite(v))
 
 
+# Baselines whose labels carry this mark (baselines/<name>/baseline.yaml) run the published
+# method's representation objective on this suite's DreamerV3 core, not on their original code.
+BACKBONE_MARK = "(V3 backbone)"
+BACKBONE_NOTE = ("(V3 backbone) = the published method's representation objective on this suite's "
+                 "DreamerV3 core, not its original DreamerV1/V2-era code, so the comparison isolates the "
+                 "objective; each deviation is in baselines/<name>/README.md.")
+
+
 def build_table(summary: pd.DataFrame, *, title: str, methods, tasks, reference_columns: bool,
                 notes=(), pretrained=()) -> Table:
     """summary: stats.summarize output (task, method, n_seeds, mean, sem, iqm, ...);
@@ -75,6 +83,8 @@ def build_table(summary: pd.DataFrame, *, title: str, methods, tasks, reference_
                                             "n_seeds": 4}
     if reference_columns and any(c.source == "paper" for c in columns):
         table.notes.append(f"(paper) columns: the numbers the paper reports ({reference.PAPER_SETTING}).")
+    if any(BACKBONE_MARK in c.label for c in columns):
+        table.notes.append(BACKBONE_NOTE)
     return table
 
 

@@ -129,3 +129,12 @@ def test_table_of_an_offline_method_explains_the_mark(tmp_path):
     assert "SD^SegFormer_5 (offline)" in md and labels.OFFLINE_NOTE in md
     pipeline.make_table({**params, "pretrained": ["segformer"]}, out)
     assert "(offline)" not in out["md"].read_text()
+
+
+def test_a_baseline_on_the_v3_core_is_explained_under_the_table(summary):
+    # the labels of baselines/repo say "(V3 backbone)"; the table says what that means, and
+    # a table without such a column does not
+    with_baseline = tables.to_markdown(make(summary, ["dreamer", "repo", "repo-star"]))
+    assert "RePo (V3 backbone)" in with_baseline.splitlines()[2]
+    assert "- " + tables.BACKBONE_NOTE in with_baseline
+    assert tables.BACKBONE_NOTE not in tables.to_markdown(make(summary, ["dreamer", "sd-gt"]))
