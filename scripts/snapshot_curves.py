@@ -70,25 +70,22 @@ def eval_every(run: Path) -> int | None:
     return max(set(gaps), key=gaps.count) if gaps else None
 
 
-def run_state(records: list[dict], budget: int | None) -> str:
-    """Where the runs stand, for the footnote: the ones whose evaluations stop short of the
-    budget (without one: of their config's steps), each with its last evaluation and
-    whether it finished (`done`; a copy of a finished run has none, so a copy that reached
-    its steps counts as there). Otherwise "every run to N"."""
+def run_state(records: list[dict], evals, budget: int | None) -> str:
+    """Where the runs stand, for the footnote: the ones whose evaluations (`evals`, as
+    load_runs read them) stop short of the budget (without one: of their config's steps),
+    each with its last evaluation and whether it finished (`done`; a copy of a finished run
+    has none, so a copy that reached its steps counts as there). Otherwise "every run to N"."""
+    last = evals.groupby(["task", "method", "seed"])["step"].max().to_dict()
     short = []
     for r in records:
-        run = Path(r["dir"])
-        steps = [int(row["step"]) for row in read_jsonl(run / "eval.jsonl")]
+        step = int(last.get((r["task"], r["method"], r["seed"]), 0))
         try:
-            target = budget or int(run_config(run).get("steps") or 0) or None
+            target = budget or int(run_config(Path(r["dir"])).get("steps") or 0) or None
         except (TypeError, ValueError):
             target = None
-        if steps and target and max(steps) >= target:
+        if (target and step >= target) or (target is None and r["done"]):
             continue
-        if target is None and r["done"]:
-            continue
-        short.append(f"{r['method']} seed {r['seed']} to {max(steps, default=0):,}"
-                     + (" (finished)" if r["done"] else ""))
+        short.append(f"{r['method']} seed {r['seed']} to {step:,}" + (" (finished)" if r["done"] else ""))
     if not short:
         return f"every run to {budget:,} env steps" if budget else "every run to its steps"
     return ("short of " + (f"{budget:,} env steps" if budget else "their steps") + ": "
@@ -168,14 +165,14 @@ def main(argv=None) -> int:
     if missing:        # a misspelt method, or runs not started yet: drawn without, said so
         print(f"warning: no runs of {', '.join(missing)} ({args.task}) with an eval.jsonl under "
               f"{args.runs}; the figure leaves {'it' if len(missing) == 1 else 'them'} out", file=sys.stderr)
-    state = run_state(records, args.budget)
+    data = load_runs(records)
+    state = run_state(records, data.evals, args.budget)
     spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task} (runs in progress)",
                               methods=methods, tasks=[args.task], reference=references,
                               pretrained=pretrained,
                               footnote=f"snapshot of {args.runs}"
                                        + (f", read up to {args.budget:,} env steps" if args.budget else "")
                                        + f"; {state}")
-    data = load_runs(records)
     for path in figures.render(data, spec, args.out):
         print(path)
     if pair is not None:
