@@ -82,6 +82,14 @@ experiments:
         ckpt_every: 4000
         keep_checkpoint: true   # (this `set` replaces the top-level one as a whole)
         baseline.utd: 0.125
+  ablation:
+    description: >-
+      the paper's own method and its ablations (issue 33): SD-approx (mask head, stop-gradient,
+      selective L2) and Naive L2, No SG, As Input, all on a SegFormer fitted on 5 examples by
+      `sd masks fit` -- the offline substitute (no pretraining: no weights can be had here) for
+      the paper's SD^SegFormer_5 -- at the `claim` budget
+    tasks: [dmc/cheetah-run]
+    methods: [sd-approx@segformer-5, naive-l2@segformer-5, no-sg@segformer-5, as-input@segformer-5]
 tables:
   final:
     title: Final test return on cheetah-run, distracted (Dreamer* - clean env) (cheetah-sd profile)
