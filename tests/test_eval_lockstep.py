@@ -161,3 +161,58 @@ def test_evaluation_time_is_not_training_time_on_the_progress_bar():
         progress([5.0, 7.0, 9.0])
     assert train_bar.start_t - start >= 0.3 and train_bar.last_print_t - last_print >= 0.3
     train_bar.close()
+
+
+def _segformer_hook():
+    """A real SegFormer MiT-b0 mask source (random init: cost and batching do not depend on
+    the weights), its predict calls recorded by batch size."""
+    from sd.masks import make_obs_hook
+    from sd.masks.segformer import SegformerMaskModel, SegformerSettings
+
+    model = SegformerMaskModel(5, settings=SegformerSettings(input_size=64, seed=3))
+    calls, predict = [], model.predict
+
+    def counted(images, **kw):
+        calls.append(len(images))
+        return predict(images, **kw)
+
+    model.predict = counted
+    return make_obs_hook(model), calls
+
+
+def test_batched_mask_hook_equals_per_frame_masks():
+    """Evaluation hooks its lockstep envs' frames in one SegFormer call; the masks equal the
+    per-frame ones. Tolerance: at most 1 pixel in 1,000 may differ (a logit tie flipped by
+    float32 rounding in a batched convolution); measured: none differ."""
+    hook, calls = _segformer_hook()
+    rng = np.random.default_rng(0)
+    frames = [{"image": rng.integers(0, 256, (64, 64, 3), dtype=np.uint8),
+               "mask": rng.random((64, 64)) < 0.3} for _ in range(6)]
+    one_by_one = [hook(f)["mask_fm"] for f in frames]
+    batched = hook.batch(frames)
+    assert calls == [1] * 6 + [6]
+    for f, alone, b in zip(frames, one_by_one, batched):
+        assert b["image"] is f["image"] and "mask_fm" not in f
+        assert b["mask_fm"].dtype == bool and b["mask_fm"].shape == (64, 64)
+        assert np.mean(b["mask_fm"] != alone) <= 1e-3
+    share = np.mean(one_by_one)
+    assert 0.02 < share < 0.98, share        # the masks are not all one class: the check can fail
+
+
+def test_lockstep_evaluation_batches_the_mask_model_and_matches_sequential():
+    """As Input acts on the image masked by the mask model, so a wrong mask changes the
+    actions: 3 lockstep envs (one predict call of 3 frames per step) give each episode the
+    IoUs and return it gets alone, one frame per call."""
+    cfg = make_config(size="tiny")
+    agent = Agent(cfg.agent, load_method("as-input@segformer-5"), 2, seed=0)
+    seeds = [31, 32, 33, 34]
+    out, sizes = {}, {}
+    for n_envs in (1, 3):
+        hook, calls = _segformer_hook()
+        drivers = [Driver(_MaskedEnv(), hook, episode_hook_state=True) for _ in range(n_envs)]
+        out[n_envs] = evaluate(agent, drivers, len(seeds), seeds, "mode")
+        sizes[n_envs] = set(calls)
+    assert sizes[1] == {1} and 3 in sizes[3]
+    np.testing.assert_allclose(out[3]["ious"], out[1]["ious"], atol=1e-3)
+    np.testing.assert_allclose(out[3]["returns"], out[1]["returns"], rtol=1e-4, atol=1e-5)
+    assert len(set(np.round(out[1]["ious"], 6))) == len(seeds)

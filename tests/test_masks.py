@@ -208,3 +208,35 @@ def test_segformer_pretrained_weights_load_encoder_and_get_a_new_head(tmp_path):
     images, masks, _ = synthetic(2)
     model.fit(images, masks)
     assert model.predict(images).shape == (2, 64, 64)
+
+
+@pytest.mark.parametrize("input_size", [64, 128])
+def test_segformer_prediction_logits_equal_the_transformers_forward(input_size):
+    """predict's reordered decode head (projection, fuse and batch norm folded per stage,
+    before upsampling) gives transformers' logits to float rounding: 1e-5 of their scale."""
+    from sd.masks.segformer import SegformerMaskModel, SegformerSettings
+    model = SegformerMaskModel(2, settings=SegformerSettings(input_size=input_size, seed=1))
+    bn = model.model.decode_head.batch_norm
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():      # running statistics and affine of a fitted model, not the init's
+        bn.running_mean.copy_(torch.randn(bn.num_features, generator=gen) * 0.5)
+        bn.running_var.copy_(torch.rand(bn.num_features, generator=gen) + 0.5)
+        bn.weight.copy_(1 + 0.2 * torch.randn(bn.num_features, generator=gen))
+        bn.bias.copy_(0.2 * torch.randn(bn.num_features, generator=gen))
+    x = torch.rand(3, 3, 64, 64, generator=gen)
+    with torch.inference_mode():
+        reference = model._logits(x, (64, 64))          # SegformerForSemanticSegmentation.forward
+        folded = model._inference_logits(x, (64, 64))
+    assert folded.shape == reference.shape == (3, 2, 64, 64)
+    assert (folded - reference).abs().max() <= 1e-5 * reference.abs().max()
+    # and predict's masks are the reference's argmax (on the uint8 frames predict takes),
+    # the classifier's bias set so that about half the pixels are relevant
+    images = (x.permute(0, 2, 3, 1) * 255).round().to(torch.uint8).numpy()
+    frames = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255
+    with torch.inference_mode():
+        margin = model._logits(frames, (64, 64)).diff(dim=1)
+        model.model.decode_head.classifier.bias[1] -= margin.median()
+        reference = model._logits(frames, (64, 64))
+    expected = (reference[:, 1] > reference[:, 0]).numpy()
+    assert 0.02 < expected.mean() < 0.98
+    assert np.mean(model.predict(images) != expected) <= 1e-3

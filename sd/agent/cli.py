@@ -41,6 +41,28 @@ def register(sub, bench) -> None:
     b.add_argument("--json", default=None, help="write the results to this JSON file")
     b.set_defaults(func=_bench)
 
+    c = bench.add_parser("method-cost", help="a method's cost to a run, split into update, "
+                         "collection (with its mask model) and evaluation, against other methods")
+    c.add_argument("--methods", required=True,
+                   help="comma-separated methods timed in alternating rounds, e.g. "
+                        "sd-gt,sd-approx@segformer-5")
+    c.add_argument("--task", default="dmc/cheetah-run", help=tasks_help() + " (default: dmc/cheetah-run)")
+    c.add_argument("--mask-model", default=None, help="folder of the fitted mask model of the @MODEL methods")
+    c.add_argument("--size", default="cpu", help=f"{', '.join(SIZES)} (default: cpu)")
+    c.add_argument("--config", default=None,
+                   help="YAML file of run config values (the run.yaml a study's rule writes); "
+                        "its budget (steps, eval_every, eval_episodes, train ratio) is projected")
+    c.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
+    c.add_argument("--threads", type=int, default=1, help="torch threads (default 1, as a study run)")
+    c.add_argument("--rounds", type=int, default=2, help="alternating rounds (default 2)")
+    c.add_argument("--updates", type=int, default=3, help="updates timed per round (default 3)")
+    c.add_argument("--agent-steps", type=int, default=250,
+                   help="agent steps of collection timed per round (default 250)")
+    c.add_argument("--eval-episodes", type=int, default=5, help="episodes per timed evaluation (5)")
+    c.add_argument("--eval-length", type=int, default=100, help="agent steps per timed episode (100)")
+    c.add_argument("--json", default=None, help="write the results to this JSON file")
+    c.set_defaults(func=_bench_method_cost)
+
 
 def add_train_arguments(p, method_help: str) -> None:
     """The flags of `sd train`, shared by the baselines built on this agent."""
@@ -123,4 +145,47 @@ def _bench(args) -> int:
         from pathlib import Path
         from sd.atomic import atomic_write_text
         atomic_write_text(Path(args.json), json.dumps(results, indent=1))
+    return 0
+
+
+def _bench_method_cost(args) -> int:
+    import os
+    import platform
+
+    from sd.agent.config import make_config
+    from sd.agent.method_cost import method_cost
+    from sd.methods import load_method
+
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for m in methods:
+        load_method(m)                              # a bad name: one line before any env is built
+    cfg = make_config(size=args.size, sets=args.sets, config_file=args.config, task=args.task,
+                      mask_model=args.mask_model, threads=args.threads)
+    print(f"# sd bench method-cost  {args.task}  size {cfg.size}  "
+          f"batch {cfg.agent.batch_size}x{cfg.agent.batch_length}  threads {args.threads}  "
+          f"host {platform.node()}  load {os.getloadavg()[0]:.2f}", flush=True)
+    rows = method_cost(methods, cfg, rounds=args.rounds, updates=args.updates,
+                       agent_steps=args.agent_steps, eval_episodes=args.eval_episodes,
+                       eval_length=args.eval_length)
+    b = rows[0]
+    print(f"# projected run: {b['updates']} updates, {b['train_env_steps']} train env steps, "
+          f"{b['evaluations']} evaluations ({b['eval_env_steps']} env steps, {rows[0]['eval_envs']} "
+          f"envs in lockstep)")
+    print(f"{'method':34s} {'s/update':>8} {'ms/coll':>8} {'ms/eval':>8} {'ms/mask':>8} "
+          f"{'upd h':>6} {'coll h':>6} {'eval h':>6} {'run h':>6} {'x first':>7}")
+    for r in rows:
+        print(f"{r['method']:34s} {r['s_per_update']:8.3f} {r['ms_per_collected_env_step']:8.2f} "
+              f"{r['ms_per_evaluated_env_step']:8.2f} {r['ms_per_mask_frame']:8.2f} {r['update_h']:6.2f} "
+              f"{r['collection_h']:6.2f} {r['evaluation_h']:6.2f} {r['projected_run_h']:6.2f} "
+              f"{r['projected_run_h'] / b['projected_run_h']:7.2f}")
+        if r["evaluation_per_frame_masks_h"] is not None:
+            before = r["projected_run_h"] - r["evaluation_h"] + r["evaluation_per_frame_masks_h"]
+            print(f"#   {r['method']}, its eval envs' frames through the mask model one by one: "
+                  f"{r['ms_per_evaluated_env_step_per_frame_masks']:.2f} ms per eval env step, "
+                  f"evaluation {r['evaluation_per_frame_masks_h']:.2f} h, run {before:.2f} h "
+                  f"({before / b['projected_run_h']:.2f}x the first)")
+    if args.json:
+        from pathlib import Path
+        from sd.atomic import atomic_write_text
+        atomic_write_text(Path(args.json), json.dumps(rows, indent=1))
     return 0

@@ -57,7 +57,7 @@ class Driver:
 
     def _hook(self, obs: dict) -> dict:
         obs = dict(obs)
-        if self.obs_hook is not None and self._hook_state is not None:
+        if self.obs_hook is not None and self._hook_state:
             shared = self.obs_hook.state_dict()
             self.obs_hook.load_state_dict(self._hook_state)
             try:
@@ -67,9 +67,21 @@ class Driver:
                 self.obs_hook.load_state_dict(shared)
         elif self.obs_hook is not None:
             obs = self.obs_hook(obs)
+        return self._record(obs)
+
+    def _record(self, obs: dict) -> dict:
         if "mask" in obs and "mask_fm" in obs:
             self.ious.append(float(frame_iou(np.asarray(obs["mask_fm"]), np.asarray(obs["mask"]))))
         return obs
+
+    @property
+    def batchable(self) -> bool:
+        """Whether this driver's observations may go through its hook's batch form: the hook
+        has one, and neither it nor this driver's episode carries a random state (a corrupted
+        GT draws per episode, so its frames stay one by one, each from its own state)."""
+        hook = self.obs_hook
+        return (hook is not None and hasattr(hook, "batch") and not self._hook_state
+                and not (hook.state_dict() if hasattr(hook, "state_dict") else {}))
 
     def reset(self, seed: int) -> dict:
         if self.episode_hook_state:
@@ -80,16 +92,41 @@ class Driver:
 
     def step(self, action):
         """-> obs, reward, is_last, is_terminal"""
+        obs, reward, last, terminal = self.step_env(action)
+        return self._hook(obs), reward, last, terminal
+
+    def step_env(self, action):
+        """`step` without the obs hook (-> raw obs, reward, is_last, is_terminal): for
+        `step_all`, which hooks several drivers' observations in one call."""
         obs, reward, terminated, truncated, _ = self.env.step(action)
         self.episode_return += float(reward)
         self.episode_length += 1
         if self.limit and self.episode_length >= self.limit:
             truncated = True
-        return self._hook(obs), float(reward), bool(terminated or truncated), bool(terminated)
+        return obs, float(reward), bool(terminated or truncated), bool(terminated)
 
     @property
     def iou(self) -> float | None:
         return float(np.mean(self.ious)) if self.ious else None
+
+
+def step_all(drivers: list[Driver], actions) -> list[tuple]:
+    """Step each driver with its action -> [(obs, reward, is_last, is_terminal)], as
+    `drivers[i].step(actions[i])` would, but with the observations of drivers that share a
+    batchable hook (a mask model without state) passed through it in one batched call."""
+    stepped = [d.step_env(a) for d, a in zip(drivers, actions)]
+    obs = [None] * len(drivers)
+    groups: dict[int, list[int]] = {}                   # id(hook) -> driver indices
+    for i, d in enumerate(drivers):
+        if d.batchable:
+            groups.setdefault(id(d.obs_hook), []).append(i)
+        else:
+            obs[i] = d._hook(stepped[i][0])
+    for rows in groups.values():
+        hooked = drivers[rows[0]].obs_hook.batch([stepped[i][0] for i in rows])
+        for i, o in zip(rows, hooked):
+            obs[i] = drivers[i]._record(o)
+    return [(o, *rest[1:]) for o, rest in zip(obs, stepped)]
 
 
 def episode_generator(seed: int, device="cpu") -> "torch.Generator":
@@ -139,9 +176,10 @@ def evaluate(agent, drivers, episodes: int, seeds: list[int], mode: str, generat
         actions, new_state = agent.act_batch(obs, state["tensors"], np.array([r["first"] for r in rows]),
                                              mode, [r["gen"] for r in rows])
         state = {"slots": slots, "tensors": new_state}
+        stepped = step_all([drivers[s] for s in slots], actions)
         for i, slot in enumerate(slots):
             row = running[slot]
-            row["obs"], _, done, _ = drivers[slot].step(actions[i])
+            row["obs"], _, done, _ = stepped[i]
             row["first"] = False
             if done:
                 e = row["episode"]

@@ -167,6 +167,17 @@ def make_obs_hook(source: MaskModel) -> Callable[[dict], dict]:
         out = dict(obs)
         out["mask_fm"] = mask_fm
         return out
+    def add_mask_fm_batch(observations: list[dict]) -> list[dict]:
+        """The same for several observations in one predict call: what evaluation's lockstep
+        envs use (a batch of 5 frames costs ~2x one frame's SegFormer time, not 5x).
+        Equal to the per-frame hook for a source without state (tests/test_masks.py)."""
+        def stacked(key):
+            values = [obs.get(key) for obs in observations]
+            return None if any(v is None for v in values) else np.stack(values)
+        masks = source.predict(stacked("image"), gt_masks=stacked("mask"), parts=stacked("parts"))
+        return [{**obs, "mask_fm": m} for obs, m in zip(observations, masks)]
+
+    add_mask_fm.batch = add_mask_fm_batch
     add_mask_fm.source = source
     # the training checkpoint saves and restores the source's random state through these
     add_mask_fm.state_dict = source.state_dict

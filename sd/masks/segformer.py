@@ -105,6 +105,39 @@ class SegformerMaskModel(MaskModel):
         logits = self.model(pixel_values=x).logits                          # (B, 2, S/4, S/4)
         return F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
 
+    def _inference_logits(self, x: torch.Tensor, size) -> torch.Tensor:
+        """`_logits` for prediction (eval mode, no gradients), with the decode head's sums
+        reordered: the same logits to float rounding (tests/test_masks.py: 1e-5), at ~1/7 of
+        the head's cost. transformers' head projects each of the 4 encoder stages to D=256
+        channels, upsamples all to the first stage's 32x32, concatenates them and fuses the
+        4D channels with a 1x1 convolution (+ batch norm): ~270 MFLOP a frame, and PyTorch
+        runs a 1x1 convolution on one thread at batch < 16 without oneDNN. Projection, fuse
+        and the eval-mode batch norm are linear, and so is bilinear upsampling, so each
+        stage's projection is folded with its block of the fuse (and the norm's scale) into
+        one matrix applied before upsampling, and the stages are summed after it."""
+        if x.shape[-1] != self.settings.input_size or x.shape[-2] != self.settings.input_size:
+            x = F.interpolate(x, size=(self.settings.input_size,) * 2, mode="bilinear", align_corners=False)
+        stages = self.model.segformer(imagenet_normalise(x), output_hidden_states=True,
+                                      return_dict=True).hidden_states          # (B, C_i, h_i, w_i)
+        head = self.model.decode_head
+        bn = head.batch_norm
+        scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)               # (D,)
+        fuse = head.linear_fuse.weight[:, :, 0, 0] * scale[:, None]          # (D, 4D)
+        d, n, top = fuse.shape[0], len(stages), stages[0].shape[2:]
+        total = None
+        for i, (h, mlp) in enumerate(zip(stages, head.linear_projections)):
+            block = fuse[:, (n - 1 - i) * d:(n - i) * d]       # the head concatenates stages last-first
+            b, c, hh, ww = h.shape
+            y = torch.addmm(block @ mlp.proj.bias, h.flatten(2).transpose(1, 2).reshape(-1, c),
+                            (block @ mlp.proj.weight).T)                          # (B*hh*ww, D)
+            y = y.reshape(b, hh, ww, d).permute(0, 3, 1, 2)
+            if (hh, ww) != tuple(top):
+                y = F.interpolate(y, size=top, mode="bilinear", align_corners=False)
+            total = y if total is None else total + y
+        hidden = torch.relu(total + (bn.bias - scale * bn.running_mean)[:, None, None])
+        logits = head.classifier(hidden)                                        # (B, 2, S/4, S/4)
+        return F.interpolate(logits, size=size, mode="bilinear", align_corners=False)
+
     def loss(self, logits: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
         """logits (B, 2, H, W), masks (B, H, W) bool -> cross-entropy + dice_weight * soft Dice."""
         ce = F.cross_entropy(logits, masks.long())
@@ -168,7 +201,7 @@ class SegformerMaskModel(MaskModel):
         images = np.asarray(images)
         with torch.inference_mode():
             x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float().div_(255)
-            logits = self._logits(x, images.shape[1:3])
+            logits = (self._logits if self.model.training else self._inference_logits)(x, images.shape[1:3])
             return (logits[:, 1] > logits[:, 0]).numpy()
 
     def save(self, directory, extra: dict | None = None):
