@@ -44,7 +44,8 @@ def make_table(params: dict, out: dict):
         notes.append(note)
     table = tables.build_table(summary, title=spec["title"], methods=params["methods"],
                                tasks=params["tasks"], reference_columns=spec.get("reference", False),
-                               notes=notes, pretrained=pretrained)
+                               notes=notes, pretrained=pretrained, finals=finals,
+                               reference_mask=spec.get("reference_mask"))
     atomic.atomic_write_text(out["md"], tables.to_markdown(table))
     atomic.atomic_write_text(out["tex"], tables.to_latex(table))
     atomic.atomic_write_csv(out["csv"], tables.to_frame(table))

@@ -63,26 +63,44 @@ BACKBONE_NOTE = ("(V3 backbone) = the published method's representation objectiv
                  "objective; each deviation is in baselines/<name>/README.md.")
 
 
+def paper_method(method: str, reference_mask: str | None) -> str:
+    """The method whose paper numbers stand beside ours: itself, or with `reference_mask`
+    the same method on that mask model (sd-approx@segformer-5 -> sd-approx@persam-1)."""
+    from sd.methods import split_method
+    base, mask = split_method(method)
+    return f"{base}@{reference_mask}" if reference_mask and mask else method
+
+
 def build_table(summary: pd.DataFrame, *, title: str, methods, tasks, reference_columns: bool,
-                notes=(), pretrained=()) -> Table:
+                notes=(), pretrained=(), finals: pd.DataFrame | None = None,
+                reference_mask: str | None = None) -> Table:
     """summary: stats.summarize output (task, method, n_seeds, mean, sem, iqm, ...);
     pretrained: the study's mask models with pretrained weights (the rest are labelled
-    offline, analysis.labels)."""
+    offline, analysis.labels); finals (stats.final_scores: one row per run): each seed's
+    final return, shown in a block of its own; reference_mask: see paper_method."""
     pretrained = tuple(sorted(pretrained))
     columns = [Column(m, "ours", pretrained) for m in methods]
     if reference_columns:
-        columns += [Column(m, "paper", pretrained) for m in methods if m in reference.paper_methods()]
+        papers = dict.fromkeys(paper_method(m, reference_mask) for m in methods)
+        columns += [Column(m, "paper", pretrained) for m in papers if m in reference.paper_methods()]
     table = Table(title=title, tasks=list(tasks), columns=columns, notes=list(notes))
     by_key = {(r.task, r.method): r._asdict() for r in summary.itertuples(index=False)}
+    seeds: dict = {}
+    if finals is not None:
+        for r in finals.sort_values("seed").itertuples(index=False):
+            seeds.setdefault((r.task, r.method), []).append((int(r.seed), float(r.final)))
     for task in tasks:
         for col in columns:
             if col.source == "ours" and (task, col.method) in by_key:
-                table.cells[(task, col)] = by_key[(task, col.method)]
+                table.cells[(task, col)] = {**by_key[(task, col.method)],
+                                            "seeds": seeds.get((task, col.method), [])}
             elif col.source == "paper" and (value := reference.paper_value(task, col.method)):
                 table.cells[(task, col)] = {"mean": float(value[0]), "sem": float(value[1]),
                                             "n_seeds": 4}
     if reference_columns and any(c.source == "paper" for c in columns):
-        table.notes.append(f"(paper) columns: the numbers the paper reports ({reference.PAPER_SETTING}).")
+        table.notes.append(f"(paper) columns: the numbers the paper reports ({reference.PAPER_SETTING})"
+                           + (f", for the same methods on {reference_mask}: their mask model is "
+                              f"not ours" if reference_mask else "") + ".")
     if any(BACKBONE_MARK in c.label for c in columns):
         table.notes.append(BACKBONE_NOTE)
     return table
@@ -120,6 +138,13 @@ def fmt_mean_sem(cell: dict | None, pm: str = "±") -> str:
     return text
 
 
+def fmt_seeds(cell: dict | None) -> str:
+    """Each seed's final return, 'seed 0: 26.0, seed 1: 99.0' (paper-style rounding)."""
+    if not cell or not cell.get("seeds"):
+        return MISSING
+    return ", ".join(f"{seed}: {value:.{_decimals(value)}f}" for seed, value in cell["seeds"])
+
+
 def fmt_iqm(cell: dict | None) -> str:
     if not cell or not _finite(cell.get("iqm")):
         return MISSING
@@ -131,6 +156,8 @@ def _grid(table: Table, stat: str, fmt, bold, escape=lambda t: t) -> list[list[s
     """Body rows: [task label, cell, cell, ...], `escape` applied to every text and
     `bold(text)` to the best cells."""
     cols = table.columns if stat == "mean" else _iqm_columns(table)
+    if stat == "seeds":
+        bold = lambda t: t  # noqa: E731
     rows = []
     for task in table.tasks:
         row = [escape(labels.task_label(task))]
@@ -143,6 +170,13 @@ def _grid(table: Table, stat: str, fmt, bold, escape=lambda t: t) -> list[list[s
 
 def _iqm_columns(table: Table) -> list[Column]:
     return [c for c in table.columns if c.source == "ours"]
+
+
+SEEDS_HEADING = "Each seed's final return (seed: return):"
+
+
+def _has_seeds(table: Table) -> bool:
+    return any(cell.get("seeds") for cell in table.cells.values())
 
 
 # --- renderers ----------------------------------------------------------------------------
@@ -159,6 +193,10 @@ def to_markdown(table: Table) -> str:
            "", "IQM [95% CI] of the final return over seeds:", "",
            md(["Task", *[c.label for c in _iqm_columns(table)]], _grid(table, "iqm", fmt_iqm, bold)),
            ""]
+    if _has_seeds(table):
+        out += [SEEDS_HEADING, "",
+                md(["Task", *[c.label for c in _iqm_columns(table)]], _grid(table, "seeds", fmt_seeds, bold)),
+                ""]
     out += [f"- {note}" for note in table.notes]
     return "\n".join(out) + "\n"
 
@@ -178,12 +216,17 @@ def to_latex(table: Table) -> str:
     esc = labels.tex_escape
     mean_rows = [[esc(r[0]), *r[1:]] for r in _grid(table, "mean", mean_fmt, bold)]
     iqm_rows = [[esc(r[0]), *r[1:]] for r in _grid(table, "iqm", fmt_iqm, bold)]
+    seeds = []
+    if _has_seeds(table):
+        seed_rows = [[esc(r[0]), *r[1:]] for r in _grid(table, "seeds", fmt_seeds, bold)]
+        seeds = [r"\par\medskip", rf"{esc(SEEDS_HEADING)}\par\smallskip",
+                 tex(["Task", *[c.label_tex for c in _iqm_columns(table)]], seed_rows)]
     notes = r" \\ ".join(esc(n).replace("±", r"$\pm$").replace(">=", r"$\geq$") for n in table.notes)
     return "\n".join([
         r"\begin{table}[t]", r"\centering", rf"\caption{{{esc(table.title)}}}",
         tex(["Task", *[c.label_tex for c in table.columns]], mean_rows),
         r"\par\medskip", r"IQM [95\% CI] of the final return over seeds\par\smallskip",
-        tex(["Task", *[c.label_tex for c in _iqm_columns(table)]], iqm_rows),
+        tex(["Task", *[c.label_tex for c in _iqm_columns(table)]], iqm_rows), *seeds,
         r"\par\smallskip", rf"{{\footnotesize {notes}\par}}", r"\end{table}", ""])
 
 
@@ -198,7 +241,8 @@ def to_frame(table: Table) -> pd.DataFrame:
                          "mean": cell.get("mean", math.nan), "sem": cell.get("sem", math.nan),
                          "iqm": cell.get("iqm", math.nan), "iqm_low": cell.get("iqm_low", math.nan),
                          "iqm_high": cell.get("iqm_high", math.nan),
-                         "best": table.best(task, col)})
+                         "best": table.best(task, col),
+                         "seed_finals": "; ".join(f"{seed}: {value!r}" for seed, value in cell.get("seeds", []))})
     return pd.DataFrame(rows)
 
 
@@ -212,6 +256,11 @@ def to_html(table: Table) -> str:
     bold = lambda t: f"<b>{t}</b>"  # noqa: E731
     mean_rows = _grid(table, "mean", fmt_mean_sem, bold, escape=html.escape)
     iqm_rows = _grid(table, "iqm", fmt_iqm, bold, escape=html.escape)
+    seeds = ""
+    if _has_seeds(table):
+        seeds = (f"<p>{html.escape(SEEDS_HEADING)}</p>"
+                 + grid(["Task", *[c.label for c in _iqm_columns(table)]],
+                        _grid(table, "seeds", fmt_seeds, bold, escape=html.escape)))
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in table.notes)
     style = ("body{font-family:sans-serif}table{border-collapse:collapse;margin:1em 0}"
              "th,td{border-bottom:1px solid #ccc;padding:4px 10px;text-align:center}"
@@ -220,5 +269,5 @@ def to_html(table: Table) -> str:
             f"</title><style>{style}</style></head><body><h2>{html.escape(table.title)}</h2>"
             + grid(["Task", *[c.label for c in table.columns]], mean_rows)
             + "<p>IQM [95% CI] of the final return over seeds:</p>"
-            + grid(["Task", *[c.label for c in _iqm_columns(table)]], iqm_rows)
+            + grid(["Task", *[c.label for c in _iqm_columns(table)]], iqm_rows) + seeds
             + f"<ul>{notes}</ul></body></html>\n")

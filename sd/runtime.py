@@ -108,6 +108,42 @@ def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str | None:
     return _cpuinfo_value("model name", cpuinfo) or None
 
 
+# The flags that pick which kernels a CPU runs (oneDNN / MKL / ATen dispatch): two machines
+# with different sets compute the same run to different last digits (RESULTS.md,
+# "Reproducibility").
+VECTOR_FLAGS = ("sse4_2", "avx", "avx2", "fma", "f16c", "avx512f", "avx512dq", "avx512bw",
+                "avx512vl", "avx512_vnni", "avx512_bf16", "avx512_fp16", "amx_tile", "amx_bf16",
+                "amx_int8")
+
+
+def cpu_facts(cpuinfo: str = "/proc/cpuinfo") -> dict:
+    """The CPU as its numerics depend on it: model name, vendor, family and model numbers,
+    the vector-instruction flags among VECTOR_FLAGS, and those with native bf16."""
+    flags = cpu_flags(cpuinfo)
+    return {"model": cpu_model(cpuinfo), "vendor": _cpuinfo_value("vendor_id", cpuinfo),
+            "family": _cpuinfo_value("cpu family", cpuinfo),
+            "model_number": _cpuinfo_value("model\t", cpuinfo),     # not "model name"
+            "vector_flags": [f for f in VECTOR_FLAGS if f in flags],
+            "fast_bf16": sorted(set(FAST_BF16_FLAGS) & flags)}
+
+
+def torch_numerics() -> dict:
+    """How this torch computes on the CPU: the ATen kernel level it dispatches to, and the
+    build's BLAS, LAPACK, MKL, oneDNN and OpenMP (from torch.__config__.show())."""
+    import torch
+
+    shown = torch.__config__.show()
+    lines = [line.strip(" -") for line in shown.splitlines()]
+    pick = lambda *words: next((ln for ln in lines if any(w in ln for w in words)), None)  # noqa: E731
+    settings = dict(item.strip().partition("=")[::2] for item in
+                    (pick("Build settings:") or "").partition(":")[2].split(", ") if "=" in item)
+    return {"torch": torch.__version__, "torch_commit": settings.get("COMMIT_SHA"),
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "blas": settings.get("BLAS_INFO"), "lapack": settings.get("LAPACK_INFO"),
+            "mkl": pick("Math Kernel Library"), "onednn": pick("MKL-DNN", "oneDNN"),
+            "openmp": pick("OpenMP"), "mkldnn_enabled": torch.backends.mkldnn.is_available()}
+
+
 def slow_bf16_warning(device: str, precision: str, flags: set[str] | None = None) -> str | None:
     """One line to print when bf16 is asked for on a CPU without native bf16, else None.
     (A CPU whose flags cannot be read gets no warning.)"""

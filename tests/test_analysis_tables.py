@@ -138,3 +138,39 @@ def test_a_baseline_on_the_v3_core_is_explained_under_the_table(summary):
     assert "RePo (V3 backbone)" in with_baseline.splitlines()[2]
     assert "- " + tables.BACKBONE_NOTE in with_baseline
     assert tables.BACKBONE_NOTE not in tables.to_markdown(make(summary, ["dreamer", "sd-gt"]))
+
+
+def test_each_seeds_final_return_is_listed(tmp_path):
+    """The block under the IQM table lists every seed's final return (make_runs.FINAL)."""
+    params = {"runs": discover_runs(DATA_RUNS), "spec": {"title": "Seeds"},
+              "methods": ["dreamer", "naive-l2@persam-1"], "tasks": TASKS, "profile": "test",
+              "description": "hand-made logs", "budget": ["19,000 env steps"], "analysis": ANALYSIS}
+    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    pipeline.make_table(params, out)
+    seeds = out["md"].read_text().split(tables.SEEDS_HEADING)[1]
+    assert "| Cartpole Swingup | 0: 100, 1: 200, 2: 300 | 0: 500, 1: 550 |" in seeds
+    assert "| Reacher Easy | 0: 50.0, 1: 70.0, 2: 90.0 | 0: 300, 1: 500, 2: 700 |" in seeds
+    assert "0: 500, 1: 550" in out["tex"].read_text().split("final return (seed: return)")[1]
+    assert "<td>0: 500, 1: 550</td>" in out["html"].read_text().split("final return (seed: return)")[1]
+    frame = pd.read_csv(out["csv"])
+    row = frame[(frame.task == "dmc/cartpole-swingup") & (frame.method == "naive-l2@persam-1")].iloc[0]
+    assert row["seed_finals"] == "0: 500.0; 1: 550.0"
+
+
+def test_reference_mask_puts_the_papers_persam_numbers_beside_another_mask_model(summary):
+    """Our runs on another mask model (here corrupt-drop0.1 stands in for segformer-5) get
+    the paper's columns of the same methods on PerSAM-1, labelled as such."""
+    methods = ["sd-approx@corrupt-drop0.1", "naive-l2@corrupt-drop0.1"]
+    assert tables.paper_method("sd-approx@segformer-5", "persam-1") == "sd-approx@persam-1"
+    assert tables.paper_method("sd-gt", "persam-1") == "sd-gt"
+    table = tables.build_table(summary, title="T", methods=methods, tasks=TASKS, reference_columns=True,
+                               reference_mask="persam-1")
+    assert [(c.method, c.source) for c in table.columns] == [
+        *[(m, "ours") for m in methods], ("sd-approx@persam-1", "paper"), ("naive-l2@persam-1", "paper")]
+    cartpole = next(line for line in tables.to_markdown(table).splitlines()
+                    if line.startswith("| Cartpole Swingup |"))
+    # ours: 650 +- 10 and 580 +- 20; the paper's PerSAM-1 numbers: 730 +- 75, 719 +- 62
+    assert cartpole == "| Cartpole Swingup | **650 ± 10** | 580 ± 20 | **730 ± 75** | 719 ± 62 |"
+    assert any("for the same methods on persam-1" in n for n in table.notes)
+    plain = tables.build_table(summary, title="T", methods=methods, tasks=TASKS, reference_columns=True)
+    assert all(c.source == "ours" for c in plain.columns)     # no paper numbers for corrupt-drop

@@ -146,3 +146,23 @@ def test_load_sibling_loads_the_file_beside_the_anchor_under_its_module_name(tmp
             load_sibling(other / "main.py", "json")
     finally:
         sys.modules.pop("sd_test_sibling", None)
+
+
+def test_cpu_facts_from_a_cpuinfo(tmp_path):
+    from sd.runtime import cpu_facts
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nvendor_id\t: AuthenticAMD\ncpu family\t: 26\nmodel\t\t: 2\n"
+                       "model name\t: AMD EPYC\nflags\t\t: fpu sse4_2 avx avx2 fma avx512f avx512_bf16 x\n")
+    assert cpu_facts(str(cpuinfo)) == {
+        "model": "AMD EPYC", "vendor": "AuthenticAMD", "family": "26", "model_number": "2",
+        "vector_flags": ["sse4_2", "avx", "avx2", "fma", "avx512f", "avx512_bf16"],
+        "fast_bf16": ["avx512_bf16"]}
+
+
+def test_torch_numerics_names_the_kernels():
+    import torch
+    from sd.runtime import torch_numerics
+    facts = torch_numerics()
+    assert facts["torch"] == torch.__version__
+    assert facts["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert facts["blas"] and ("MKL-DNN" in facts["onednn"] or "oneDNN" in facts["onednn"])

@@ -68,7 +68,9 @@ def test_run_folder_contract_and_noop_rerun(tmp_path, capsys):
     assert config["env"]["distracted"] is False and config["derived"]["action_dim"] == 1
     prov = json.loads((out / "provenance.json").read_text())
     assert {"git_commit", "packages", "device", "torch_threads", "hostname", "start_time", "cpu"} <= set(prov)
-    assert set(prov["cpu"]) == {"model", "fast_bf16"}       # which CPU: runs of a study may move
+    # which CPU and which kernels: runs of a study may move between machines
+    assert set(prov["cpu"]) == {"model", "vendor", "family", "model_number", "vector_flags", "fast_bf16"}
+    assert {"torch", "cpu_capability", "blas", "onednn"} <= set(prov["numerics"])
     metrics = rows(out / "metrics.jsonl")
     assert [r["step"] for r in metrics] == [100, 200, 300]
     assert {"loss/image", "loss/reward", "loss/dyn", "loss/rep", "fps", "ups", "updates"} <= set(metrics[-1])

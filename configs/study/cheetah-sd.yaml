@@ -94,6 +94,18 @@ tables:
   final:
     title: Final test return on cheetah-run, distracted (Dreamer* - clean env) (cheetah-sd profile)
     experiments: [claim, baselines, tia, tdmpc2]
+  ablation:
+    title: "Ablation: SD-approx vs As Input vs Naive L2 on SegFormer-5, offline (the paper's Table 1; its columns: PerSAM-1)"
+    experiments: [ablation]
+    methods: [sd-approx@segformer-5, as-input@segformer-5, naive-l2@segformer-5]
+    reference: true
+    reference_mask: persam-1
+  no-sg:
+    title: "SD-approx with and without the mask head's stop-gradient, SegFormer-5 offline (the paper's Table 2; its columns: PerSAM-1)"
+    experiments: [ablation]
+    methods: [sd-approx@segformer-5, no-sg@segformer-5]
+    reference: true
+    reference_mask: persam-1
 figures:
   curves:
     kind: curves
@@ -109,3 +121,28 @@ figures:
     title: SD-GT reconstructions on distracted cheetah-run
     experiments: [claim]
     methods: [sd-gt]
+  ablation-curves:
+    kind: curves
+    title: "SD-approx and its ablations on distracted cheetah-run (SegFormer-5, offline), SD-GT beside"
+    experiments: [claim, ablation]
+    methods: [sd-gt, sd-approx@segformer-5, naive-l2@segformer-5, no-sg@segformer-5, as-input@segformer-5]
+  iou-vs-return:
+    kind: iou-vs-return
+    title: Training mask IoU vs final test return (the paper's Fig. 3b)
+    experiments: [claim, ablation]
+    methods: [sd-gt, sd-approx@segformer-5]
+  selective-vs-naive:
+    kind: precision-recall
+    title: "Precision and recall of SegFormer-5 and of the SD decoder: selective vs naive L2 (the paper's Fig. 4c-d)"
+    experiments: [ablation]
+    methods: [sd-approx@segformer-5, naive-l2@segformer-5]
+  test-iou-vs-return:
+    kind: test-iou-vs-return
+    title: Test episode return vs SegFormer-5's episode IoU (the paper's Fig. 9)
+    experiments: [ablation]
+    methods: [sd-approx@segformer-5, as-input@segformer-5]
+  ablation-qualitative:
+    kind: qualitative
+    title: "Observation, GT mask, SegFormer-5's mask, SD's mask head, RGB target and prediction"
+    experiments: [ablation]
+    methods: [sd-approx@segformer-5]

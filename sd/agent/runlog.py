@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from sd.atomic import atomic_write_text
-from sd.runtime import FAST_BF16_FLAGS, configure_process, cpu_flags, cpu_model
+from sd.runtime import configure_process, cpu_facts, cpu_model, torch_numerics
 
 LOG_FILES = ("metrics.jsonl", "eval.jsonl")
 
@@ -166,7 +166,10 @@ def provenance(device: str, threads: int) -> dict:
                         or platform.processor() or platform.machine()),
         # the machine's CPU either way: runs of one study may land on different machines, and
         # CPU numerics (AVX2 vs AVX-512 kernels) and speed differ between them
-        "cpu": {"model": cpu, "fast_bf16": sorted(set(FAST_BF16_FLAGS) & cpu_flags())},
+        # The CPU's vector flags and torch's kernels: what a user comparing two machines'
+        # digits needs (bit-identical on one CPU type and torch build, not across them)
+        "cpu": cpu_facts(),
+        "numerics": torch_numerics(),
         "torch_threads": threads,
         "hostname": socket.gethostname(),
         "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

@@ -246,6 +246,12 @@ $defs:
         type: boolean
         default: false
         description: add the paper's numbers (docs/design.md §8) beside ours where it has them
+      reference_mask:
+        type: string
+        description: >
+          with reference - the paper's numbers of each METHOD@MASK column are those it reports
+          for METHOD@<this mask model> (e.g. persam-1 beside our offline segformer-5, whose
+          pretrained counterparts it reports); the paper columns are labelled with that model
   figure:
     type: object
     additionalProperties: false
