@@ -15,6 +15,6 @@
 
 File writes go through sd.atomic (torch-free; every output mode 0644).
 
-Nothing here imports torch or the simulators (study.py asks sd.method about method names,
+Nothing here imports torch or the simulators (study.py asks sd.methods about method names,
 which does), so tables and figures run anywhere pandas does.
 """

@@ -50,7 +50,7 @@ _CORRUPT_EXAMPLE = {"drop": "0.3", "flicker": "0.2", "erode": "1", "dilate": "2"
 
 
 def takes_model(entry: dict) -> bool:
-    """Methods whose mask comes from a mask model accept METHOD@MODEL (sd.method.load_method)."""
+    """Methods whose mask comes from a mask model accept METHOD@MODEL (sd.methods.load_method)."""
     return isinstance(entry, dict) and entry.get("mask_source") == "model"
 
 

@@ -6,7 +6,7 @@ import torch
 
 from sd.agent.agent import Agent
 from sd.agent.config import make_config
-from sd.method import load_method
+from sd.methods import load_method
 from tests.helpers import square_dataset
 
 

@@ -11,7 +11,7 @@ from sd.agent.replay import Replay
 from sd.agent.rssm import RSSM
 from sd.agent.world_model import WorldModel
 from sd.errors import UserError
-from sd.method import load_method
+from sd.methods import load_method
 
 B, T, A = 2, 5, 3
 

@@ -50,7 +50,7 @@ def test_list_tasks_names_every_task_with_its_description(capsys):
 def test_list_methods_marks_the_methods_that_take_a_mask_model(capsys):
     from sd.methods import METHODS_FILE, load_method, method_names
     from sd.methods import method_table as _method_table
-    assert cli.METHODS_FILE == METHODS_FILE                    # the same table sd.method loads
+    assert cli.METHODS_FILE == METHODS_FILE                    # the same table sd.methods loads
     code, out, _ = run_main(capsys, "list", "methods")
     assert code == 0
     listed = rows(out)

@@ -9,7 +9,7 @@ import torch
 from sd.agent.agent import Agent
 from sd.agent.config import make_config
 from sd.agent.driver import Driver, evaluate, make_env
-from sd.method import load_method
+from sd.methods import load_method
 
 
 class _SeedLengthEnv:

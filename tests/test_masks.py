@@ -8,7 +8,7 @@ from sd.errors import UserError
 from sd.masks import load_mask_source, make_obs_hook, mask_model_label, parse_spec
 from sd.masks.augment import AugmentSettings, CopyPasteAugmenter
 from sd.masks.corrupted import CorruptedGT
-from sd.method import binary_stats
+from sd.masks.metrics import binary_stats
 
 
 def synthetic(n, seed=0, size=64):

@@ -4,17 +4,9 @@ import pytest
 import torch
 
 from sd.errors import UserError
-from sd.method import (
-    MASK_SD_THRESHOLD,
-    ReconstructionObjective,
-    apply_mask,
-    binary_stats,
-    frame_iou,
-    image_to_float,
-    load_method,
-    method_names,
-)
-from sd.methods import clean_twin, twin_base
+from sd.masks.metrics import binary_stats, frame_iou
+from sd.methods import clean_twin, load_method, method_names, twin_base
+from sd.objective import MASK_SD_THRESHOLD, ReconstructionObjective, apply_mask, image_to_float
 
 B, T, H, W, F = 2, 3, 4, 4, 8
 
@@ -44,7 +36,7 @@ def make_batch(seed=0):
 
 def by_hand(batch, mask_key=None):
     """(B,T,3,H,W) float32 image in [-0.5, 0.5], black (-0.5) outside batch[mask_key]:
-    written from the definition with no sd.method helper, so the tests below do not
+    written from the definition with no sd.objective helper, so the tests below do not
     check the code against itself."""
     image = batch["image"].double() / 255.0 - 0.5                  # (B,T,H,W,3)
     if mask_key is not None:

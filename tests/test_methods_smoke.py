@@ -5,7 +5,7 @@ import math
 import pytest
 
 from sd.cli import main
-from sd.method import load_method, method_names
+from sd.methods import load_method, method_names
 from tests.helpers import rows
 
 # Methods with a mask model use a corrupted GT source here: it needs no fitting, so the

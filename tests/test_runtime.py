@@ -19,7 +19,7 @@ def _clean_env() -> dict:
 
 def test_importing_the_suite_has_no_process_side_effects():
     probe = ("import json, os, sys; before = dict(os.environ); "
-             "import sd, sd.agent.train, sd.method, sd.masks, analysis.pipeline, sd.runtime; "
+             "import sd, sd.agent.train, sd.objective, sd.masks, analysis.pipeline, sd.runtime; "
              "print(json.dumps({'changed': sorted(k for k in set(os.environ) | set(before) "
              "if os.environ.get(k) != before.get(k)), 'applied': sd.runtime._applied}))")
     out = subprocess.run([sys.executable, "-c", probe], env=_clean_env(), capture_output=True,

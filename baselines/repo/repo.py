@@ -41,7 +41,7 @@ from sd.agent.baseline import baseline_spec
 from sd.agent.maths import categorical_kl
 from sd.agent.world_model import autocast
 from sd.errors import UserError, unknown
-from sd.method import image_to_float
+from sd.objective import image_to_float
 
 NAME = "repo"
 DESCRIPTION = ("RePo (Zhu et al., NeurIPS 2023) on the DreamerV3 core: reward prediction "

@@ -45,7 +45,7 @@ from sd.agent.maths import kl_losses
 from sd.agent.nets import MLP, Decoder, Encoder, init_weight
 from sd.agent.rssm import RSSM
 from sd.agent.world_model import autocast
-from sd.method import image_to_float
+from sd.objective import image_to_float
 
 # extra world-model loss terms of this baseline (each needs a scale in agent.loss_scales)
 TERMS = ("tia_joint", "tia_disen_only", "tia_dyn", "tia_rep", "tia_adv")

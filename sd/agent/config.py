@@ -102,7 +102,7 @@ SIZES: dict[str, dict] = {
 @dataclass
 class RunConfig:
     task: str = "dmc/cartpole-swingup"  # one of sd.envs.TASKS
-    method: str = "dreamer"   # any name sd.method.load_method accepts
+    method: str = "dreamer"   # any name sd.methods.load_method accepts
     seed: int = 0
     steps: int = 1_000_000    # env steps (frames; one decision = action_repeat frames)
     out: str = "runs/default"  # run folder

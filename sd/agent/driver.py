@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from sd.agent.agent import ACT_KEYS
-from sd.method import MethodSpec, frame_iou
+from sd.masks.metrics import frame_iou
+from sd.methods import MethodSpec
 
 if TYPE_CHECKING:
     import torch

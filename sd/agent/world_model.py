@@ -3,7 +3,7 @@ and continue heads; its loss is a dict of named (B, T) terms with scales from co
 
 Extension points (so SD variants and baselines need no copy of the agent):
   * the method's `ReconstructionObjective` decides the encoder input, the RGB target and
-    the image/mask terms (sd.method); `rgb_target: none` builds no decoder at all
+    the image/mask terms (sd.objective); `rgb_target: none` builds no decoder at all
     (reconstruction-free baselines);
   * `train_view`: an optional `fn(x, generator) -> x` applied to the encoder input
     (B, T, 3, H, W) during training only (e.g. random-shift augmentation); acting and
@@ -29,7 +29,8 @@ from sd.agent.maths import TwoHot, categorical_entropy, kl_losses
 from sd.agent.nets import MLP, Decoder, Encoder
 from sd.agent.rssm import RSSM
 from sd.errors import UserError
-from sd.method import MethodSpec, ReconstructionObjective
+from sd.methods import MethodSpec
+from sd.objective import ReconstructionObjective
 
 
 def autocast(cfg: AgentConfig, device: torch.device):

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from sd.masks.base import MaskModel, atomic_write_bytes
-from sd.method import binary_stats, frame_iou
+from sd.masks.metrics import binary_stats, frame_iou
 
 TEST_SEED_OFFSET = 10_000_000   # test episodes' reset seeds start here (examples use seed*1000+i)
 STRIDE = 5                      # agent steps between test frames (consecutive frames are near-copies)

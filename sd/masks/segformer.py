@@ -25,7 +25,7 @@ from sd.errors import UserError
 from sd.masks.augment import (AugmentSettings, CopyPasteAugmenter, distraction_frames,
                               imagenet_normalise, to_float_images)
 from sd.masks.base import MaskModel, read_model_json, write_model_json
-from sd.method import binary_stats
+from sd.masks.metrics import binary_stats
 
 WEIGHTS_SUBDIR = "segformer"
 OFFLINE_LABEL = "offline, no pretraining"

@@ -1,4 +1,4 @@
-"""Segmentation Dreamer's change to DreamerV3, in one place.
+"""The reconstruction objective: Segmentation Dreamer's change to DreamerV3, in one place.
 
 A method (docs/design.md §4, `configs/methods.yaml`) is a point in a small space: what the
 encoder sees, what the RGB decoder reconstructs, where the relevance mask comes from,
@@ -24,9 +24,8 @@ from typing import Callable
 
 import torch
 
-# the method table lives in sd.methods (torch-free); re-exported for the agent's imports
-from sd.methods import (CONFIG_DIR, METHODS_FILE, MethodSpec, load_method,  # noqa: F401
-                        method_names, split_method)
+from sd.masks.metrics import binary_stats
+from sd.methods import MethodSpec
 
 # sigmoid threshold that turns the mask head's output into mask_SD (paper, appendix
 # "Details on Selective L2 Loss").
@@ -50,26 +49,6 @@ def apply_mask(image_f, mask):
     """Zero (black) the pixels outside `mask`: image_f (B,T,3,H,W) in [-0.5,0.5], mask (B,T,H,W)."""
     black = -0.5
     return (image_f - black) * mask.unsqueeze(2).to(image_f.dtype) + black
-
-
-def binary_stats(pred, truth) -> dict[str, float]:
-    """IoU, precision, recall of bool tensors (any shape), pooled over all pixels.
-    Empty denominators give 1.0 (nothing to find / nothing claimed is a perfect score)."""
-    pred, truth = pred.bool(), truth.bool()
-    tp = (pred & truth).sum().item()
-    fp = (pred & ~truth).sum().item()
-    fn = (~pred & truth).sum().item()
-    iou = tp / (tp + fp + fn) if (tp + fp + fn) else 1.0
-    precision = tp / (tp + fp) if (tp + fp) else 1.0
-    recall = tp / (tp + fn) if (tp + fn) else 1.0
-    return {"iou": iou, "precision": precision, "recall": recall}
-
-
-def frame_iou(pred, truth):
-    """Per-frame IoU of bool arrays (..., H, W) -> (...); empty union gives 1."""
-    inter = (pred & truth).sum(axis=(-2, -1))
-    union = (pred | truth).sum(axis=(-2, -1))
-    return (inter / union.clip(min=1)) * (union > 0) + (union == 0)
 
 
 class ReconstructionObjective(torch.nn.Module):
