@@ -2,12 +2,13 @@
 
 A run directory (written by `sd train` or a baseline rule) holds `eval.jsonl` (one row per
 evaluation: step, return_mean, returns [per episode], length_mean, iou_mean, ious [per
-episode or null]) and `metrics.jsonl` (one row per logging interval: step, loss/*,
+episode or null]; on Meta-World also success_rate, successes [per episode]) and `metrics.jsonl` (one row per logging interval: step, loss/*,
 mask/*, fps, ...). This module reads them into three tidy tables, each with the run's
 `task`, `method`, `seed` in front:
 
-    evals     one row per (run, evaluation)              step, return_mean, length_mean, iou_mean, episodes
-    episodes  one row per (run, evaluation, episode)     step, episode, return, iou
+    evals     one row per (run, evaluation)              step, return_mean, length_mean, iou_mean,
+                                                         success_rate (NaN without), episodes
+    episodes  one row per (run, evaluation, episode)     step, episode, return, iou, success
     metrics   one row per (run, metrics row)             step, and every numeric metric column
 
 A resumed run can log an evaluation step twice (evaluations after its last checkpoint
@@ -30,8 +31,8 @@ import pandas as pd
 from analysis import paths
 
 ID_COLUMNS = ["task", "method", "seed"]
-EVAL_COLUMNS = ["step", "return_mean", "length_mean", "iou_mean", "episodes"]
-EPISODE_COLUMNS = ["step", "episode", "return", "iou"]
+EVAL_COLUMNS = ["step", "return_mean", "length_mean", "iou_mean", "success_rate", "episodes"]
+EPISODE_COLUMNS = ["step", "episode", "return", "iou", "success"]
 EVAL_FILE = "eval.jsonl"
 METRICS_FILE = "metrics.jsonl"
 
@@ -97,13 +98,18 @@ def load_run(record: dict) -> Tidy:
         ious = row.get("ious") or [None] * len(returns)
         if len(ious) != len(returns):
             raise RunLogError(f"{eval_path}: step {row['step']}: {len(returns)} returns but {len(ious)} ious")
+        successes = row.get("successes") or [None] * len(returns)
+        if len(successes) != len(returns):
+            raise RunLogError(f"{eval_path}: step {row['step']}: {len(returns)} returns but "
+                              f"{len(successes)} successes")
         ret_mean = row.get("return_mean", np.mean(returns) if returns else np.nan)
         evals.append({**ids, "step": int(row["step"]), "return_mean": float(ret_mean),
                       "length_mean": _num(row.get("length_mean")),
-                      "iou_mean": _num(row.get("iou_mean")), "episodes": len(returns)})
-        for i, (ret, iou) in enumerate(zip(returns, ious)):
+                      "iou_mean": _num(row.get("iou_mean")),
+                      "success_rate": _num(row.get("success_rate")), "episodes": len(returns)})
+        for i, (ret, iou, success) in enumerate(zip(returns, ious, successes)):
             episodes.append({**ids, "step": int(row["step"]), "episode": i,
-                             "return": float(ret), "iou": _num(iou)})
+                             "return": float(ret), "iou": _num(iou), "success": _num(success)})
     metrics = []
     metrics_path = run / METRICS_FILE
     if metrics_path.is_file():   # baselines may log no training metrics

@@ -52,6 +52,7 @@ class FigureSpec:
                                         # a name of analysis.reference.REFERENCES or a list
     pretrained: tuple = ()              # mask models with pretrained weights (labels; the
                                         # rest of analysis.labels.OFFLINE_CAPABLE are offline)
+    score: str = "return"               # curves: what is drawn, a key of stats.SCORES
 
     def label(self, method: str) -> str:
         return labels.method_label(method, self.pretrained)
@@ -184,9 +185,9 @@ def training_iou(data: Tidy) -> pd.DataFrame:
 # --- kinds --------------------------------------------------------------------------------
 
 def _return_curves(frame: pd.DataFrame, spec: FigureSpec, *, ylabel: str, style=None,
-                   style_order=None, references: bool = False):
-    """A panel per task: return_mean vs env steps, a curve per method (mean over seeds, SEM
-    band); `style` names a column that splits each method's curve by line style."""
+                   style_order=None, references: bool = False, y: str = "return_mean"):
+    """A panel per task: `y` (return_mean) vs env steps, a curve per method (mean over seeds,
+    SEM band); `style` names a column that splits each method's curve by line style."""
     frame = _with_labels(frame, spec)
     palette = _palette(spec)
     fig, axes = _panels(len(spec.tasks))
@@ -196,7 +197,7 @@ def _return_curves(frame: pd.DataFrame, spec: FigureSpec, *, ylabel: str, style=
             _no_data(ax, "evaluations")
         else:
             hue_order = [spec.label(m) for m in spec.methods if m in set(sel.method)]
-            sns.lineplot(data=sel, x="step", y="return_mean", hue="Method", hue_order=hue_order,
+            sns.lineplot(data=sel, x="step", y=y, hue="Method", hue_order=hue_order,
                          style=style, style_order=style_order, palette=palette,
                          errorbar="se", ax=ax, linewidth=1.5)
             ax.set_xlabel("env steps")
@@ -208,6 +209,8 @@ def _return_curves(frame: pd.DataFrame, spec: FigureSpec, *, ylabel: str, style=
 
 
 def draw_curves(data: Tidy, spec: FigureSpec):
+    if spec.score == "success":     # Meta-World: no published success curves to draw beside
+        return _return_curves(data.evals, spec, ylabel="test success rate", y="success_rate")
     return _return_curves(data.evals, spec, ylabel="test return", references=True)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from analysis import labels, stats, tables
 from sd import atomic
 from analysis.aggregate import load_runs
+from sd.errors import UserError
 
 
 def make_aggregate(records, analysis: dict, out: dict) -> None:
@@ -33,13 +34,17 @@ def make_table(params: dict, out: dict):
     analysis, spec = params["analysis"], params["spec"]
     pretrained = tuple(params.get("pretrained", ()))
     data = load_runs(params["runs"])
-    finals = stats.final_scores(data.evals, analysis["final_fraction"])
+    score = spec.get("score", "return")
+    finals = stats.final_scores(data.evals, analysis["final_fraction"], stats.SCORES[score])
+    if score != "return" and finals["final"].isna().all() and len(finals):
+        raise UserError(f"table {spec['title']!r}: score {score!r}, but none of its runs logs a "
+                        f"{stats.SCORES[score]} (only Meta-World's envs report success)")
     summary = stats.summarize(finals, reps=analysis["bootstrap_reps"],
                               confidence=analysis["confidence"], seed=analysis["seed"])
     notes = tables.standard_notes(
         fraction=analysis["final_fraction"], profile=params["profile"],
         description=params["description"], budget=params["budget"],
-        n_seeds=summary["n_seeds"].tolist() or [0])
+        n_seeds=summary["n_seeds"].tolist() or [0], score=score)
     if note := labels.offline_note(params["methods"], pretrained):
         notes.append(note)
     table = tables.build_table(summary, title=spec["title"], methods=params["methods"],
@@ -90,7 +95,7 @@ def make_figure(params: dict, out_stem: str):
         footnote=" ".join(filter(None, [f"study profile {params['profile']}: " + "; ".join(params["budget"]),
                                         labels.offline_note(params["methods"], pretrained)])),
         run_dirs={(r["task"], r["method"], r["seed"]): r["dir"] for r in params["runs"]},
-        reference=spec.get("reference"), pretrained=pretrained)
+        reference=spec.get("reference"), pretrained=pretrained, score=spec.get("score", "return"))
     return figures.render(data, fig_spec, out_stem)
 
 

@@ -20,10 +20,18 @@ import pandas as pd
 from analysis.aggregate import ID_COLUMNS
 
 
-def final_definition(fraction: float) -> str:
-    return (f"Final return of a run = mean test return over its last {fraction:.0%} of "
-            f"evaluations (at least one); mean ± SEM over seeds; IQM with "
-            f"stratified-bootstrap CI over seeds (rliable) where there are >= 2 seeds.")
+# what a table or curves figure can score a run by (its `score:`) -> the evals column
+SCORES = {"return": "return_mean", "success": "success_rate"}
+SUCCESS_DEFINITION = ("an episode succeeds when the env reports success at any of its steps "
+                      "(Meta-World's convention)")
+
+
+def final_definition(fraction: float, score: str = "return") -> str:
+    what = ("test return" if score == "return"
+            else f"test success rate ({SUCCESS_DEFINITION})")
+    return (f"Final {'return' if score == 'return' else 'success rate'} of a run = mean {what} "
+            f"over its last {fraction:.0%} of evaluations (at least one); mean ± SEM over seeds; "
+            f"IQM with stratified-bootstrap CI over seeds (rliable) where there are >= 2 seeds.")
 
 
 def n_final(n_evals: int, fraction: float) -> int:
@@ -32,15 +40,16 @@ def n_final(n_evals: int, fraction: float) -> int:
     return max(1, math.ceil(fraction * n_evals - 1e-9)) if n_evals else 0
 
 
-def final_scores(evals: pd.DataFrame, fraction: float) -> pd.DataFrame:
-    """evals (tidy) -> one row per run: final, n_evals, n_final, final_from_step, last_step."""
+def final_scores(evals: pd.DataFrame, fraction: float, score: str = "return_mean") -> pd.DataFrame:
+    """evals (tidy) -> one row per run: final, n_evals, n_final, final_from_step, last_step.
+    `score`: the evals column averaged (return_mean; success_rate for Meta-World)."""
     rows = []
     for (task, method, seed), run in evals.groupby(ID_COLUMNS, sort=False):
         run = run.sort_values("step")
         k = n_final(len(run), fraction)
         tail = run.tail(k)
         rows.append({"task": task, "method": method, "seed": int(seed),
-                     "final": float(tail["return_mean"].mean()), "n_evals": len(run),
+                     "final": float(tail[score].mean()), "n_evals": len(run),
                      "n_final": k, "final_from_step": int(tail["step"].iloc[0]),
                      "last_step": int(run["step"].iloc[-1])})
     return pd.DataFrame(rows, columns=[*ID_COLUMNS, "final", "n_evals", "n_final",

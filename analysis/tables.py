@@ -106,13 +106,14 @@ def build_table(summary: pd.DataFrame, *, title: str, methods, tasks, reference_
     return table
 
 
-def standard_notes(*, fraction: float, profile: str, description: str, budget, n_seeds) -> list[str]:
+def standard_notes(*, fraction: float, profile: str, description: str, budget, n_seeds,
+                   score: str = "return") -> list[str]:
     """The lines printed under every table: final definition, budget, profile."""
     seeds = sorted(set(n_seeds))
     cells = ("Cells: mean ± SEM over " + "/".join(map(str, seeds)) + " seeds"
              + (" (cells with fewer seeds than the study lists are missing runs)" if len(seeds) > 1 else "")
              + "; best mean per row in bold; – = no runs.")
-    return [final_definition(fraction), cells,
+    return [final_definition(fraction, score), cells,
             f"Budget (study profile {profile}): " + "; ".join(budget) + ".", description]
 
 

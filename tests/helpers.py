@@ -1,6 +1,6 @@
 """What several test files share: reading a run's jsonl logs, the tiny fixed dataset the
 "lowers its objective" tests train on, the flags of a tiny real run of a baseline script,
-and small real video files."""
+small real video files, and Meta-World run folders that log success rates."""
 from __future__ import annotations
 
 import json
@@ -57,3 +57,21 @@ def write_video(path, frames=12, size=(48, 32), colour=(200, 30, 30)):
                 container.mux(packet)
         for packet in stream.encode():
             container.mux(packet)
+
+
+def success_runs(root, finals: dict) -> list[dict]:
+    """Meta-World run folders whose evaluations log success rates: {method: [per-seed final rate]}; 10
+    evaluations, the last (the final 10%) at the listed rate."""
+    records = []
+    for method, rates in finals.items():
+        for seed, rate in enumerate(rates):
+            run = root / "metaworld-coffee-button" / method / f"seed{seed}"
+            run.mkdir(parents=True)
+            rows = [{"step": 1000 * i, "return_mean": 100.0 * i, "returns": [100.0 * i] * 4,
+                     "length_mean": 250.0, "iou_mean": None, "ious": None,
+                     "success_rate": rate if i == 9 else 0.0,
+                     "successes": [k < round(4 * rate) if i == 9 else False for k in range(4)]}
+                    for i in range(10)]
+            (run / "eval.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+            records.append({"task": "metaworld/coffee-button", "method": method, "seed": seed, "dir": str(run)})
+    return records

@@ -270,3 +270,16 @@ def test_every_figure_of_every_profile_gives_its_methods_distinct_colours(profil
         fig = figures.FigureSpec(kind=spec["kind"], title=name, methods=methods, tasks=["dmc/cheetah-run"])
         colours = list(figures._palette(fig).values())
         assert len(set(colours)) == len(colours) == len(set(map(fig.label, methods))), (profile, name)
+
+
+def test_curves_of_success_rate(tmp_path):
+    """`score: success` draws each method's mean test success rate (Meta-World)."""
+    from tests.helpers import success_runs
+    data = load_runs(success_runs(tmp_path, {"dreamer": [0.25, 0.75], "sd-gt": [1.0, 1.0]}))
+    fig = figures.draw_curves(data, figures.FigureSpec(
+        kind="curves", title="t", methods=["dreamer", "sd-gt"], tasks=["metaworld/coffee-button"],
+        score="success"))
+    ax = visible(fig)[0]
+    assert ax.get_ylabel() == "test success rate"
+    ends = sorted(line.get_ydata()[-1] for line in ax.get_lines() if len(line.get_ydata()))
+    assert ends == [pytest.approx(0.5), pytest.approx(1.0)]

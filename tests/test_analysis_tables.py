@@ -8,6 +8,7 @@ import pytest
 
 from analysis import labels, pipeline, stats, tables
 from analysis.aggregate import discover_runs, load_runs
+from tests.helpers import success_runs
 
 DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
 TASKS = ["dmc/cartpole-swingup", "dmc/reacher-easy"]
@@ -174,3 +175,33 @@ def test_reference_mask_puts_the_papers_persam_numbers_beside_another_mask_model
     assert any("for the same methods on persam-1" in n for n in table.notes)
     plain = tables.build_table(summary, title="T", methods=methods, tasks=TASKS, reference_columns=True)
     assert all(c.source == "ours" for c in plain.columns)     # no paper numbers for corrupt-drop
+
+
+def test_a_success_rate_table_from_meta_world_runs(tmp_path):
+    records = success_runs(tmp_path / "runs", {"dreamer": [0.25, 0.75], "sd-gt": [1.0, 1.0]})
+    data = load_runs(records)
+    assert sorted(data.evals.success_rate.dropna().unique()) == [0.0, 0.25, 0.75, 1.0]
+    assert data.episodes.success.notna().all()
+    params = {"runs": records, "spec": {"title": "Success", "score": "success"},
+              "methods": ["dreamer", "sd-gt"], "tasks": ["metaworld/coffee-button"], "profile": "test",
+              "description": "hand-made logs", "budget": ["9,000 env steps"], "analysis": ANALYSIS}
+    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    pipeline.make_table(params, out)
+    md = out["md"].read_text()
+    # final = the last evaluation (10% of 10): dreamer (0.25 + 0.75) / 2 = 0.50 +- 0.25
+    assert "| MW Coffee Button | 0.50 ± 0.25 | **1.00 ± 0.00** |" in md
+    assert "Final success rate of a run" in md and "at any of its steps" in md
+    assert "0: 0.25, 1: 0.75" in md.split(tables.SEEDS_HEADING)[1]
+    # the same runs scored by return: 900 for everyone
+    pipeline.make_table({**params, "spec": {"title": "Return"}}, out)
+    assert "| MW Coffee Button | **900 ± 0** | **900 ± 0** |" in out["md"].read_text()
+
+
+def test_a_success_table_of_runs_without_success_is_one_line(tmp_path):
+    from sd.errors import UserError
+    params = {"runs": discover_runs(DATA_RUNS), "spec": {"title": "Success", "score": "success"},
+              "methods": ["dreamer"], "tasks": TASKS, "profile": "test", "description": "d",
+              "budget": ["b"], "analysis": ANALYSIS}
+    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    with pytest.raises(UserError, match="score 'success', but none of its runs logs a success_rate"):
+        pipeline.make_table(params, out)

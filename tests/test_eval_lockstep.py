@@ -216,3 +216,34 @@ def test_lockstep_evaluation_batches_the_mask_model_and_matches_sequential():
     np.testing.assert_allclose(out[3]["ious"], out[1]["ious"], atol=1e-3)
     np.testing.assert_allclose(out[3]["returns"], out[1]["returns"], rtol=1e-4, atol=1e-5)
     assert len(set(np.round(out[1]["ious"], 6))) == len(seeds)
+
+
+class _SuccessEnv(_SeedLengthEnv):
+    """Meta-World-like: info["success"] on the steps where the seed says so (seed 41: at
+    step 2 only, then not again; seed 42: never)."""
+
+    def reset(self, seed=None):
+        obs, _ = super().reset(seed)
+        return obs, {"success": False}
+
+    def step(self, action):
+        obs, reward, term, trunc, _ = super().step(action)
+        return obs, reward, term, trunc, {"success": self.seed_success and self.t == 2}
+
+    def __init__(self):
+        self.seed_success = True
+
+
+def test_evaluation_reports_success_at_any_step_where_the_env_has_the_signal():
+    agent = _tiny_agent(2)
+
+    class Env(_SuccessEnv):
+        def reset(self, seed=None):
+            self.seed_success = seed == 41
+            return super().reset(seed)
+
+    out = evaluate(agent, [Driver(Env()), Driver(Env())], 3, [41, 42, 41], "mode")
+    assert out["successes"] == [True, False, True]          # step 2's success counts at the end
+    assert out["success_rate"] == pytest.approx(2 / 3)
+    plain = evaluate(agent, Driver(_SeedLengthEnv()), 2, [11, 12], "mode")
+    assert "success_rate" not in plain and "successes" not in plain     # DMC rows stay as they were

@@ -55,6 +55,9 @@ class Driver:
         self.episode_return = 0.0
         self.episode_length = 0
         self.ious: list[float] = []
+        # Meta-World's success: the episode succeeded if the env reported success at any of
+        # its steps (Meta-World's own convention); None for an env without the signal
+        self.episode_success: bool | None = None
 
     def _hook(self, obs: dict) -> dict:
         obs = dict(obs)
@@ -87,8 +90,9 @@ class Driver:
     def reset(self, seed: int) -> dict:
         if self.episode_hook_state:
             self._hook_state = self.obs_hook.episode_state(seed)
-        obs, _ = self.env.reset(seed=seed)
+        obs, info = self.env.reset(seed=seed)
         self.episode_return, self.episode_length, self.ious = 0.0, 0, []
+        self.episode_success = None if (info or {}).get("success") is None else bool(info["success"])
         return self._hook(obs)
 
     def step(self, action):
@@ -99,7 +103,9 @@ class Driver:
     def step_env(self, action):
         """`step` without the obs hook (-> raw obs, reward, is_last, is_terminal): for
         `step_all`, which hooks several drivers' observations in one call."""
-        obs, reward, terminated, truncated, _ = self.env.step(action)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if (info or {}).get("success") is not None:
+            self.episode_success = bool(self.episode_success) or bool(info["success"])
         self.episode_return += float(reward)
         self.episode_length += 1
         if self.limit and self.episode_length >= self.limit:
@@ -154,6 +160,7 @@ def evaluate(agent, drivers, episodes: int, seeds: list[int], mode: str, generat
         import torch
         offset = int(torch.randint(0, 2**31 - 1, (1,), generator=generator))
     returns, lengths, ious = [None] * episodes, [None] * episodes, [None] * episodes
+    successes = [None] * episodes
     running: dict[int, dict] = {}                  # driver index -> episode bookkeeping
     pending = iter(range(episodes))
     finished: list[float] = []
@@ -187,18 +194,22 @@ def evaluate(agent, drivers, episodes: int, seeds: list[int], mode: str, generat
                 returns[e] = drivers[slot].episode_return
                 lengths[e] = drivers[slot].episode_length
                 ious[e] = drivers[slot].iou
+                successes[e] = drivers[slot].episode_success
                 finished.append(returns[e])
                 del running[slot]
                 if progress is not None:
                     progress(list(finished))
                 start(slot)
     have_iou = all(v is not None for v in ious)
-    return {
+    result = {
         "return_mean": float(np.mean(returns)), "returns": returns,
         "length_mean": float(np.mean(lengths)),
         "iou_mean": float(np.mean(ious)) if have_iou else None,
         "ious": ious if have_iou else None,
     }
+    if all(v is not None for v in successes):     # Meta-World: success at any step
+        result.update(success_rate=float(np.mean(successes)), successes=successes)
+    return result
 
 
 def _rows_state(agent, state, slots: list[int]) -> dict:

@@ -246,6 +246,12 @@ $defs:
         type: boolean
         default: false
         description: add the paper's numbers (docs/design.md §8) beside ours where it has them
+      score:
+        enum: [return, success]
+        default: return
+        description: >
+          what a run's final score is - its test return, or (Meta-World) its test success
+          rate, an episode succeeding when the env reports success at any of its steps
       reference_mask:
         type: string
         description: >
@@ -290,6 +296,10 @@ $defs:
           (tdmpc2_pixels_dmc.json: 3 seeds; cartpole-swingup-sparse, cheetah-run,
           reacher-easy, walker-run); each as its mean and min-max band, up to a little past
           our last evaluation
+      score:
+        enum: [return, success]
+        default: return
+        description: curves only - draw test return, or (Meta-World) test success rate
       tasks:
         $ref: "#/$defs/names"
         description: panels, in order (default - every task)
