@@ -65,6 +65,10 @@ for _baseline in study.baselines:
 
     include: f"baselines/{_baseline}/rules.smk"
 
+    # A folder that breaks the contract (no rule baseline_NAME making the run's `done`)
+    # stops here with one line, before a plan that would quietly leave its runs out.
+    check_baseline_rule(_baseline)
+
 
 rule all:
     default_target: True

@@ -211,3 +211,19 @@ def test_a_variant_the_baseline_yaml_does_not_name_is_unknown(tmp_path):
     from sd.errors import UserError
     with pytest.raises(UserError, match="mybl-star.*valid.*mybl"):
         _study_with(tmp_path, "methods:\n  mybl: {label: My BL}\n", ["mybl-star"], ["dmc/cartpole-swingup"])
+
+
+@pytest.mark.parametrize("rules, message", [
+    ("# nothing here yet\n", "error: baselines/throwaway/rules.smk defines no rule baseline_throwaway"),
+    (RULES.replace('"/runs/{task}/throwaway/seed{seed}/" + paths.DONE', '"/runs/{task}/throwaway/seed{seed}/finished"'),
+     "error: rule baseline_throwaway in baselines/throwaway/rules.smk must output "
+     "results/smoke/runs/{task}/<method>/seed{seed}/done; it outputs "
+     "results/smoke/runs/{task}/throwaway/seed{seed}/finished"),
+])
+def test_a_baseline_folder_that_breaks_the_rule_contract_stops_the_study_in_one_line(workflow_copy, rules, message):
+    """A rules.smk without baseline_NAME, or one whose rule does not make the run's done,
+    would leave the baseline's runs, its aggregate and its tables out of the plan."""
+    repo, study = workflow_copy
+    (repo / "baselines/throwaway/rules.smk").write_text(textwrap.dedent(rules))
+    _, text = snakemake(repo, study, "-n", "tables", ok=False)
+    assert message in text and "Traceback" not in text

@@ -27,6 +27,23 @@ def stop_with(message: str):
     sys.exit(f"error: {message}")
 
 
+def check_baseline_rule(name: str) -> None:
+    """baselines/NAME/rules.smk must define `rule baseline_NAME` whose output is the run
+    folder's done, RESULTS/runs/{task}/<method>/seed{seed}/done (baselines/README.md)."""
+    where = f"baselines/{name}/rules.smk"
+    if not workflow.is_rule(f"baseline_{name}"):
+        sys.exit(f"error: {where} defines no rule baseline_{name}; a baseline folder's rules.smk "
+                 f"must (baselines/README.md)")
+    from snakemake.io import strip_wildcard_constraints
+
+    outputs = [strip_wildcard_constraints(str(o)) for o in workflow.get_rule(f"baseline_{name}").output]
+    expected = RESULTS + "/runs/{task}/"
+    if not any(o.startswith(expected) and o.endswith("/seed{seed}/" + paths.DONE) for o in outputs):
+        sys.exit(f"error: rule baseline_{name} in {where} must output "
+                 f"{expected}<method>/seed{{seed}}/{paths.DONE}; it outputs "
+                 f"{', '.join(outputs) or 'nothing'}")
+
+
 def study_run(wildcards, method=None):
     """The study's Run for a {task}/{method}/seed{seed} path (a clear error otherwise).
     Baseline rules, whose method is literal in their output, pass it as `method`."""
