@@ -90,6 +90,12 @@ experiments:
       the paper's SD^SegFormer_5 -- at the `claim` budget
     tasks: [dmc/cheetah-run]
     methods: [sd-approx@segformer-5, naive-l2@segformer-5, no-sg@segformer-5, as-input@segformer-5]
+  mask-quality:
+    description: >-
+      a second, poorer mask model for the IoU-vs-return figure (the paper's Fig. 3b): SD-approx
+      on a SegFormer fitted on a single example (offline), at the `claim` budget
+    tasks: [dmc/cheetah-run]
+    methods: [sd-approx@segformer-1]
 tables:
   final:
     title: Final test return on cheetah-run, distracted (Dreamer* - clean env) (cheetah-sd profile)
@@ -129,8 +135,8 @@ figures:
   iou-vs-return:
     kind: iou-vs-return
     title: Training mask IoU vs final test return (the paper's Fig. 3b)
-    experiments: [claim, ablation]
-    methods: [sd-gt, sd-approx@segformer-5]
+    experiments: [claim, ablation, mask-quality]
+    methods: [sd-gt, sd-approx@segformer-5, sd-approx@segformer-1]
   selective-vs-naive:
     kind: precision-recall
     title: "Precision and recall of SegFormer-5 and of the SD decoder: selective vs naive L2 (the paper's Fig. 4c-d)"
