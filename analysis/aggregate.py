@@ -84,7 +84,7 @@ def _within_budget(rows: list[dict], record: dict, path=None) -> list[dict]:
 
 
 def load_run(record: dict) -> Tidy:
-    """record: {task, method, seed, dir[, steps, eval_every]} (as Study.Run.record()
+    """record: {task, method, seed, dir[, steps, eval_every]} (as StudyRun.record()
     gives); rows past the budget are left out, with a line on stdout (the rule's log)."""
     run = Path(record["dir"])
     ids = {k: record[k] for k in ID_COLUMNS}

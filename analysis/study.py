@@ -36,8 +36,9 @@ _NOT_STUDY = {"profile"}
 
 
 @dataclass(frozen=True)
-class Run:
-    """One training run: (task, method, seed) with its settings."""
+class StudyRun:
+    """One training run the study plans: (task, method, seed) with its settings (the run
+    itself, built and trained, is sd.agent.run.Run)."""
     task: str
     method: str
     seed: int
@@ -78,7 +79,7 @@ class Run:
 class Study:
     profile: str
     config: dict                      # validated, with schema defaults filled in
-    runs: dict                        # (task, method, seed) -> Run, in config order
+    runs: dict                        # (task, method, seed) -> StudyRun, in config order
 
     @property
     def results(self) -> str:
@@ -101,7 +102,7 @@ class Study:
     def baselines(self) -> list[str]:
         return self.config["baselines"]
 
-    def select(self, experiments, methods=None, tasks=None) -> list[Run]:
+    def select(self, experiments, methods=None, tasks=None) -> list[StudyRun]:
         """Runs of `experiments`, optionally only `methods` / `tasks`, in config order."""
         wanted = set(experiments)
         return [r for r in self.runs.values()
@@ -109,7 +110,7 @@ class Study:
                 and (methods is None or r.method in methods)
                 and (tasks is None or r.task in tasks)]
 
-    def output_runs(self, spec: dict) -> list[Run]:
+    def output_runs(self, spec: dict) -> list[StudyRun]:
         """The runs a table or figure spec needs."""
         return self.select(spec["experiments"], spec.get("methods"), spec.get("tasks"))
 
@@ -345,10 +346,10 @@ def _expand_runs(study: dict, where: str, baselines_dir: Path = BASELINES_DIR) -
                                 f"{where}: run {task} {method} seed {seed} is in experiments "
                                 f"{old.experiments[0]} and {exp_name} with different settings "
                                 f"({', '.join(diff)}); give them the same budget")
-                        runs[key] = Run(**{**old.__dict__, "experiments": (*old.experiments, exp_name)})
+                        runs[key] = StudyRun(**{**old.__dict__, "experiments": (*old.experiments, exp_name)})
                         continue
                     mask = method_mask_spec(method, provided, baselines_dir)
-                    runs[key] = Run(
+                    runs[key] = StudyRun(
                         task=task, method=method, seed=seed, settings=settings,
                         experiments=(exp_name,), baseline=method in provided,
                         results=study["results"],

@@ -93,7 +93,7 @@ def exp(**experiment):
 
 
 @pytest.mark.parametrize("config, message", [
-    ({"profile": "quik"}, "unknown study profile 'quik'; valid: cartpole-sd, cheetah-sd, learn-check, learn-check-r256, paper, quick, smoke"),
+    ({"profile": "quik"}, "unknown study profile 'quik'; valid: cartpole-sd, cheetah-sd, learn-check, learn-check-r256, metaworld-easy, paper, quick, smoke"),
     (exp(tasks=["dmc/cheetah-runn"]), "experiments.dmc.tasks: unknown task 'dmc/cheetah-runn'; valid: dmc/cartpole-swingup,"),
     (exp(methods=["sd-aprox"]), "experiments.dmc.methods: unknown method 'sd-aprox'; valid: as-input, dreamer,"),
     (exp(methods=["tia-star"]), "experiments.dmc.methods: method 'tia-star' is the baseline baselines/tia/: "

@@ -35,7 +35,7 @@ def load_module(name: str):
 
 
 def main(argv=None) -> int:
-    from sd.agent.baseline import baseline_spec, method_names
+    from sd.agent.baseline import baseline_method_names, baseline_spec
     from sd.agent.cli import add_train_arguments, config_from_args
     from sd.errors import UserError, exit_code
     from sd.runtime import configure_process
@@ -44,7 +44,7 @@ def main(argv=None) -> int:
         prog="baselines/tdmpc2/train.py",
         description=f"train TD-MPC2 from pixels (method {NAME} on the distracted env, "
                     f"{NAME}-star on the clean one)")
-    add_train_arguments(parser, " | ".join(method_names(NAME)))
+    add_train_arguments(parser, " | ".join(baseline_method_names(NAME)))
     args = parser.parse_args(argv)
 
     def body():

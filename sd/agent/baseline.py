@@ -28,7 +28,7 @@ from sd.errors import exit_code, unknown
 from sd.methods import MethodSpec, check_method, clean_twin, twin_base
 
 
-def method_names(name: str) -> tuple[str, str]:
+def baseline_method_names(name: str) -> tuple[str, str]:
     """The method names a baseline folder provides: itself (distracted) and NAME-star (clean)."""
     return name, clean_twin(name)
 
@@ -37,8 +37,8 @@ def baseline_spec(method: str, name: str, description: str, **fields) -> MethodS
     """A MethodSpec for a baseline run (not a row of configs/methods.yaml): the
     distracted env for NAME, the clean one for NAME-star; other fields default to plain
     DreamerV3's (raw encoder input and RGB target, no masks)."""
-    if method not in method_names(name):
-        raise unknown(f"method of baseline {name}", method, method_names(name))
+    if method not in baseline_method_names(name):
+        raise unknown(f"method of baseline {name}", method, baseline_method_names(name))
     values = dict(env="clean" if twin_base(method) else "distracted", encoder_input="raw",
                   rgb_target="raw", mask_source="none", mask_model=None, mask_head=False,
                   head_stop_grad=True, selective_l2=False, relevance="default")
@@ -58,7 +58,7 @@ def main(name: str, hyper_cls, build: Callable, argv=None) -> int:
         prog=f"baselines/{name}/train.py",
         description=f"train the {name} baseline on the suite's DreamerV3 core "
                     f"(method {name} on the distracted env, {name}-star on the clean one)")
-    add_train_arguments(parser, f"one of {', '.join(method_names(name))}")
+    add_train_arguments(parser, f"one of {', '.join(baseline_method_names(name))}")
     args = parser.parse_args(argv)
 
     def body():

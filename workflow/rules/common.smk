@@ -45,7 +45,7 @@ def check_baseline_rule(name: str) -> None:
 
 
 def study_run(wildcards, method=None):
-    """The study's Run for a {task}/{method}/seed{seed} path (a clear error otherwise).
+    """The study's StudyRun for a {task}/{method}/seed{seed} path (a clear error otherwise).
     Baseline rules, whose method is literal in their output, pass it as `method`."""
     key = (wildcards.task, method or wildcards.method, int(wildcards.seed))
     if key not in RUNS_BY_PATH:
