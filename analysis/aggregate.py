@@ -11,6 +11,9 @@ mask/*, fps, ...). This module reads them into three tidy tables, each with the 
     episodes  one row per (run, evaluation, episode)     step, episode, return, iou, success
     metrics   one row per (run, metrics row)             step, and every numeric metric column
 
+and, per run, its mask model's training IoU (training_iou: the aggregate's runs.csv and the
+iou-vs-return figure read it).
+
 A resumed run can log an evaluation step twice (evaluations after its last checkpoint
 are redone); the last row of a step wins. A record with `steps` (the study's budget) and
 `eval_every` reads no row from `steps + eval_every` on: a folder copied from a longer
@@ -22,13 +25,14 @@ at prefill + k * eval_every and stops at the first evaluation at or past the bud
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from analysis import paths
+from analysis import labels, paths
 
 ID_COLUMNS = ["task", "method", "seed"]
 EVAL_COLUMNS = ["step", "return_mean", "length_mean", "iou_mean", "success_rate", "episodes"]
@@ -144,3 +148,22 @@ def _frame(rows: list[dict], columns: list[str]) -> pd.DataFrame:
     if not rows:
         return frame
     return frame.astype({"seed": int, "step": int})
+
+
+def training_iou(data: Tidy) -> pd.DataFrame:
+    """Per run: mean over training of mask/iou_fm (the mask the run learned from vs GT);
+    1.0 for runs on GT masks, NaN for runs without masks."""
+    rows = []
+    runs = data.evals[["task", "method", "seed"]].drop_duplicates()
+    metrics = data.metrics
+    for task, method, seed in runs.itertuples(index=False):
+        source = labels.mask_source(method)
+        if source == "gt":
+            iou = 1.0
+        elif "mask/iou_fm" in metrics:
+            sel = metrics[(metrics.task == task) & (metrics.method == method) & (metrics.seed == seed)]
+            iou = float(sel["mask/iou_fm"].mean()) if sel["mask/iou_fm"].notna().any() else math.nan
+        else:
+            iou = math.nan
+        rows.append({"task": task, "method": method, "seed": seed, "iou": iou})
+    return pd.DataFrame(rows, columns=["task", "method", "seed", "iou"])

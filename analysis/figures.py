@@ -32,7 +32,7 @@ import seaborn as sns  # noqa: E402
 from analysis import labels, reference, stats  # noqa: E402
 from sd import atomic  # noqa: E402
 from sd.methods import split_method, twin_base  # noqa: E402
-from analysis.aggregate import Tidy  # noqa: E402
+from analysis.aggregate import Tidy, training_iou  # noqa: E402 (training_iou: iou-vs-return)
 
 FORMATS = (".png", ".pdf")
 PANEL = (3.6, 2.7)         # inches per panel
@@ -161,25 +161,6 @@ def _run_means(frame: pd.DataFrame, value: str) -> pd.DataFrame:
         mean, sem = stats.mean_sem(group[value].dropna())
         rows.append({"task": task, "method": method, "mean": mean, "sem": sem})
     return pd.DataFrame(rows, columns=["task", "method", "mean", "sem"])
-
-
-def training_iou(data: Tidy) -> pd.DataFrame:
-    """Per run: mean over training of mask/iou_fm (the mask the run learned from vs GT);
-    1.0 for runs on GT masks, NaN for runs without masks."""
-    rows = []
-    runs = data.evals[["task", "method", "seed"]].drop_duplicates()
-    metrics = data.metrics
-    for task, method, seed in runs.itertuples(index=False):
-        source = labels.mask_source(method)
-        if source == "gt":
-            iou = 1.0
-        elif "mask/iou_fm" in metrics:
-            sel = metrics[(metrics.task == task) & (metrics.method == method) & (metrics.seed == seed)]
-            iou = float(sel["mask/iou_fm"].mean()) if sel["mask/iou_fm"].notna().any() else math.nan
-        else:
-            iou = math.nan
-        rows.append({"task": task, "method": method, "seed": seed, "iou": iou})
-    return pd.DataFrame(rows, columns=["task", "method", "seed", "iou"])
 
 
 # --- kinds --------------------------------------------------------------------------------

@@ -10,14 +10,12 @@ from __future__ import annotations
 
 from analysis import labels, stats, tables
 from sd import atomic
-from analysis.aggregate import load_runs
+from analysis.aggregate import load_runs, training_iou
 from sd.errors import UserError
 
 
 def make_aggregate(records, analysis: dict, out: dict) -> None:
     """out: evals, episodes, metrics, runs -> CSV paths (one tidy table each)."""
-    from analysis.figures import training_iou
-
     data = load_runs(records)
     finals = stats.final_scores(data.evals, analysis["final_fraction"])
     runs = finals.merge(training_iou(data), on=["task", "method", "seed"], how="left")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from analysis import figures, labels, pipeline, reference
-from analysis.aggregate import discover_runs, load_runs
+from analysis.aggregate import discover_runs, load_runs, training_iou
 
 DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
 TASKS = ["dmc/cartpole-swingup", "dmc/reacher-easy"]
@@ -76,7 +76,7 @@ def test_precision_recall_and_test_iou(data):
 
 
 def test_training_iou(data):
-    iou = figures.training_iou(data).set_index(["task", "method", "seed"])["iou"]
+    iou = training_iou(data).set_index(["task", "method", "seed"])["iou"]
     assert iou[("dmc/reacher-easy", "sd-gt", 2)] == 1.0
     assert iou[("dmc/cartpole-swingup", "naive-l2@corrupt-drop0.3", 0)] == pytest.approx(0.7)
     assert np.isnan(iou[("dmc/reacher-easy", "dreamer", 1)])
