@@ -49,11 +49,17 @@ def make_table(params: dict, out: dict):
                                tasks=params["tasks"], reference_columns=spec.get("reference", False),
                                notes=notes, pretrained=pretrained, finals=finals,
                                reference_mask=spec.get("reference_mask"))
-    atomic.atomic_write_text(out["md"], tables.to_markdown(table))
-    atomic.atomic_write_text(out["tex"], tables.to_latex(table))
-    atomic.atomic_write_csv(out["csv"], tables.to_frame(table))
-    atomic.atomic_write_text(out["html"], tables.to_html(table))
+    _write_formats(out, md=tables.to_markdown(table), tex=tables.to_latex(table),
+                   html=tables.to_html(table), csv=tables.to_frame(table))
     return table
+
+
+def _write_formats(out: dict, *, csv, **texts: str) -> None:
+    """Every format rendered first, then each written (atomically): a rendering error
+    leaves none of them half-made."""
+    for name, text in texts.items():
+        atomic.atomic_write_text(out[name], text)
+    atomic.atomic_write_csv(out["csv"], csv)
 
 
 def make_peer_check(params: dict, out: dict):
@@ -71,10 +77,8 @@ def make_peer_check(params: dict, out: dict):
                              f"Budget (study profile {params['profile']}): " + "; ".join(params["budget"]) + ".",
                              params["description"])
     kw = dict(title=spec["title"], ours=ours, peer=peer, tasks=params["tasks"], notes=notes)
-    atomic.atomic_write_text(out["md"], peer_check.to_markdown(rows, **kw))
-    atomic.atomic_write_text(out["tex"], peer_check.to_latex(rows, **kw))
-    atomic.atomic_write_csv(out["csv"], rows)
-    atomic.atomic_write_text(out["html"], peer_check.to_html(rows, **kw))
+    _write_formats(out, md=peer_check.to_markdown(rows, **kw), tex=peer_check.to_latex(rows, **kw),
+                   html=peer_check.to_html(rows, **kw), csv=rows)
     print(peer_check.summary(rows, params["tasks"]))
     return rows
 
