@@ -109,7 +109,7 @@ def write_table(data, methods, args, spec) -> Path:
     table = tables.build_table(summary, title=args.title or f"Final test return, {args.task} (runs in progress)",
                                methods=[m for m in methods if m in set(finals["method"])],
                                tasks=[args.task], reference_columns=False, notes=notes,
-                               pretrained=spec.pretrained)
+                               pretrained=spec.pretrained, finals=finals)
     path = Path(f"{args.out}-table.md")
     atomic_write_text(path, tables.to_markdown(table))
     return path
