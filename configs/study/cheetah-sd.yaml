@@ -82,6 +82,9 @@ experiments:
         ckpt_every: 4000
         keep_checkpoint: true   # (this `set` replaces the top-level one as a whole)
         baseline.utd: 0.125
+  # Measured (session 20, the AVX-512 EPYC): SD-approx@segformer-5 2.26 h per run at 80k
+  # (8,140 s, 11 evaluations), two side by side on the two cores, this session's tests
+  # beside them for ~40 min; SD-approx's mask model is 13% of its run (BENCHMARKS.md)
   ablation:
     description: >-
       the paper's own method and its ablations (issue 33): SD-approx (mask head, stop-gradient,
