@@ -28,18 +28,19 @@ def stop_with(message: str):
 
 
 def check_baseline_rule(name: str) -> None:
-    """baselines/NAME/rules.smk must define `rule baseline_NAME` whose output is the run
-    folder's done, RESULTS/runs/{task}/<method>/seed{seed}/done (baselines/README.md)."""
-    where = f"baselines/{name}/rules.smk"
-    if not workflow.is_rule(f"baseline_{name}"):
-        sys.exit(f"error: {where} defines no rule baseline_{name}; a baseline folder's rules.smk "
+    """baselines/NAME/rules.smk must define `rule baseline_NAME` (a `-` of the folder's name
+    is `_` in the rule's) whose output is the run folder's done,
+    RESULTS/runs/{task}/<method>/seed{seed}/done (baselines/README.md)."""
+    where, rule_name = f"baselines/{name}/rules.smk", "baseline_" + name.replace("-", "_")
+    if not workflow.is_rule(rule_name):
+        sys.exit(f"error: {where} defines no rule {rule_name}; a baseline folder's rules.smk "
                  f"must (baselines/README.md)")
     from snakemake.io import strip_wildcard_constraints
 
-    outputs = [strip_wildcard_constraints(str(o)) for o in workflow.get_rule(f"baseline_{name}").output]
+    outputs = [strip_wildcard_constraints(str(o)) for o in workflow.get_rule(rule_name).output]
     expected = RESULTS + "/runs/{task}/"
     if not any(o.startswith(expected) and o.endswith("/seed{seed}/" + paths.DONE) for o in outputs):
-        sys.exit(f"error: rule baseline_{name} in {where} must output "
+        sys.exit(f"error: rule {rule_name} in {where} must output "
                  f"{expected}<method>/seed{{seed}}/{paths.DONE}; it outputs "
                  f"{', '.join(outputs) or 'nothing'}")
 
