@@ -120,11 +120,16 @@ def test_a_baseline_folder_names_its_methods_labels_and_suites(tmp_path):
     assert baseline_methods(["plain"], tmp_path)["plain"].suites is None
 
 
+def table_job(tmp_path, spec: dict, methods, runs=None, tasks=TASKS, budget="b"):
+    """make_table's params for the hand-made runs (or `runs`) and its four output paths."""
+    params = {"runs": discover_runs(DATA_RUNS) if runs is None else runs, "spec": spec,
+              "methods": methods, "tasks": tasks, "profile": "test", "description": "hand-made logs",
+              "budget": [budget], "analysis": ANALYSIS}
+    return params, {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+
+
 def test_table_of_an_offline_method_explains_the_mark(tmp_path):
-    params = {"runs": discover_runs(DATA_RUNS), "spec": {"title": "T"},
-              "methods": ["sd-gt", "sd-approx@segformer-5"], "tasks": TASKS, "profile": "test",
-              "description": "d", "budget": ["b"], "analysis": ANALYSIS}
-    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    params, out = table_job(tmp_path, {"title": "T"}, ["sd-gt", "sd-approx@segformer-5"])
     pipeline.make_table(params, out)
     md = out["md"].read_text()
     assert "SD^SegFormer_5 (offline)" in md and labels.OFFLINE_NOTE in md
@@ -143,10 +148,8 @@ def test_a_baseline_on_the_v3_core_is_explained_under_the_table(summary):
 
 def test_each_seeds_final_return_is_listed(tmp_path):
     """The block under the IQM table lists every seed's final return (make_runs.FINAL)."""
-    params = {"runs": discover_runs(DATA_RUNS), "spec": {"title": "Seeds"},
-              "methods": ["dreamer", "naive-l2@persam-1"], "tasks": TASKS, "profile": "test",
-              "description": "hand-made logs", "budget": ["19,000 env steps"], "analysis": ANALYSIS}
-    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    params, out = table_job(tmp_path, {"title": "Seeds"}, ["dreamer", "naive-l2@persam-1"],
+                            budget="19,000 env steps")
     pipeline.make_table(params, out)
     seeds = out["md"].read_text().split(tables.SEEDS_HEADING)[1]
     assert "| Cartpole Swingup | 0: 100, 1: 200, 2: 300 | 0: 500, 1: 550 |" in seeds
@@ -182,10 +185,8 @@ def test_a_success_rate_table_from_meta_world_runs(tmp_path):
     data = load_runs(records)
     assert sorted(data.evals.success_rate.dropna().unique()) == [0.0, 0.25, 0.75, 1.0]
     assert data.episodes.success.notna().all()
-    params = {"runs": records, "spec": {"title": "Success", "score": "success"},
-              "methods": ["dreamer", "sd-gt"], "tasks": ["metaworld/coffee-button"], "profile": "test",
-              "description": "hand-made logs", "budget": ["9,000 env steps"], "analysis": ANALYSIS}
-    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    params, out = table_job(tmp_path, {"title": "Success", "score": "success"}, ["dreamer", "sd-gt"],
+                            runs=records, tasks=["metaworld/coffee-button"], budget="9,000 env steps")
     pipeline.make_table(params, out)
     md = out["md"].read_text()
     # final = the last evaluation (10% of 10): dreamer (0.25 + 0.75) / 2 = 0.50 +- 0.25
@@ -199,9 +200,6 @@ def test_a_success_rate_table_from_meta_world_runs(tmp_path):
 
 def test_a_success_table_of_runs_without_success_is_one_line(tmp_path):
     from sd.errors import UserError
-    params = {"runs": discover_runs(DATA_RUNS), "spec": {"title": "Success", "score": "success"},
-              "methods": ["dreamer"], "tasks": TASKS, "profile": "test", "description": "d",
-              "budget": ["b"], "analysis": ANALYSIS}
-    out = {ext: tmp_path / f"t.{ext}" for ext in ("md", "tex", "csv", "html")}
+    params, out = table_job(tmp_path, {"title": "Success", "score": "success"}, ["dreamer"])
     with pytest.raises(UserError, match="score 'success', but none of its runs logs a success_rate"):
         pipeline.make_table(params, out)

@@ -26,10 +26,12 @@ def run_budget(cfg, episode_env_steps: int) -> dict:
     """Updates, train env steps and evaluation env steps of a run of `cfg` (as sd.agent.run
     schedules them: evaluations at step 0 and every eval_every, prefill without updates) on
     a task whose episodes are `episode_env_steps` long (cfg.episode_limit cuts them)."""
+    from sd.agent.run import UpdateSchedule
+
     a = cfg.agent
-    decisions = cfg.steps // cfg.action_repeat
-    start = math.ceil(cfg.prefill / cfg.action_repeat)
-    updates = max(0, int((decisions - start) * cfg.train_ratio / (a.batch_size * a.batch_length)))
+    schedule = UpdateSchedule(cfg.train_ratio, a.batch_size * a.batch_length,
+                              math.ceil(cfg.prefill / cfg.action_repeat))     # as Run.schedule
+    updates = schedule.due(cfg.steps // cfg.action_repeat, 0)
     evals = cfg.steps // cfg.eval_every + 1
     if cfg.episode_limit:
         episode_env_steps = min(episode_env_steps, cfg.episode_limit * cfg.action_repeat)
