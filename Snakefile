@@ -18,6 +18,7 @@ import sys
 from snakemake.utils import min_version
 
 from analysis import paths
+from sd.agent import rundir
 from analysis.study import FIT_MODELS, load_study
 from sd.errors import UserError
 

@@ -24,7 +24,6 @@ at prefill + k * eval_every and stops at the first evaluation at or past the bud
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,16 +32,12 @@ import numpy as np
 import pandas as pd
 
 from analysis import labels, paths
+from sd.agent import rundir
+from sd.agent.rundir import RunLogError
 
 ID_COLUMNS = ["task", "method", "seed"]
 EVAL_COLUMNS = ["step", "return_mean", "length_mean", "iou_mean", "success_rate", "episodes"]
 EPISODE_COLUMNS = ["step", "episode", "return", "iou", "success"]
-EVAL_FILE = "eval.jsonl"
-METRICS_FILE = "metrics.jsonl"
-
-
-class RunLogError(ValueError):
-    """A run's logs are missing or malformed (names the file and line)."""
 
 
 @dataclass
@@ -50,22 +45,6 @@ class Tidy:
     evals: pd.DataFrame
     episodes: pd.DataFrame
     metrics: pd.DataFrame
-
-
-def read_jsonl(path) -> list[dict]:
-    path = Path(path)
-    rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise RunLogError(f"{path}:{lineno}: not JSON ({exc.msg})") from None
-        if not isinstance(row, dict) or "step" not in row:
-            raise RunLogError(f"{path}:{lineno}: expected an object with a 'step'")
-        rows.append(row)
-    return rows
 
 
 def _last_per_step(rows: list[dict]) -> list[dict]:
@@ -92,10 +71,10 @@ def load_run(record: dict) -> Tidy:
     gives); rows past the budget are left out, with a line on stdout (the rule's log)."""
     run = Path(record["dir"])
     ids = {k: record[k] for k in ID_COLUMNS}
-    eval_path = run / EVAL_FILE
+    eval_path = run / rundir.EVALS
     if not eval_path.is_file():
         raise RunLogError(f"{eval_path}: missing (every run must write its evaluations there)")
-    eval_rows = _within_budget(_last_per_step(read_jsonl(eval_path)), record, eval_path)
+    eval_rows = _within_budget(_last_per_step(rundir.read_jsonl(eval_path, need=("step",))), record, eval_path)
     evals, episodes = [], []
     for row in eval_rows:
         returns = row.get("returns") or []
@@ -115,9 +94,9 @@ def load_run(record: dict) -> Tidy:
             episodes.append({**ids, "step": int(row["step"]), "episode": i,
                              "return": float(ret), "iou": _num(iou), "success": _num(success)})
     metrics = []
-    metrics_path = run / METRICS_FILE
+    metrics_path = run / rundir.METRICS
     if metrics_path.is_file():   # baselines may log no training metrics
-        for row in _within_budget(_last_per_step(read_jsonl(metrics_path)), record):
+        for row in _within_budget(_last_per_step(rundir.read_jsonl(metrics_path, need=("step",))), record):
             metrics.append({**ids, **{k: v for k, v in row.items()
                                       if isinstance(v, (int, float)) and not isinstance(v, bool)}})
     return Tidy(_frame(evals, EVAL_COLUMNS), _frame(episodes, EPISODE_COLUMNS),
@@ -136,7 +115,7 @@ def load_runs(records) -> Tidy:
 def discover_runs(root) -> list[dict]:
     """Records of every finished run under `root` (a results/runs folder): */*/seed*/done."""
     return [{"task": task, "method": method, "seed": seed, "dir": str(folder)}
-            for task, method, seed, folder in paths.run_dirs(root, paths.DONE)]
+            for task, method, seed, folder in paths.run_dirs(root, rundir.DONE)]
 
 
 def _num(value) -> float:

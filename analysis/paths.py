@@ -5,7 +5,8 @@ Task names contain a `/` (`dmc/cartpole-swingup`); on disk the first `/` becomes
 inverts by splitting at the first `-`. Method names (`sd-approx@persam-1`,
 `naive-l2@corrupt-drop0.3`) are filesystem-safe and used as they are.
 
-    results/runs/<task-slug>/<method>/seed<k>/            one training run (sd train --out)
+    results/runs/<task-slug>/<method>/seed<k>/            one training run (sd train --out;
+                                                          its files: sd/agent/rundir.py)
     results/masks/<task-slug>/examples-<N>/seed<k>/       collected mask examples
     results/masks/<task-slug>/<model>-<N>/seed<k>/        a fitted mask model (model.json)
     results/logs/...                                      Snakemake job logs
@@ -18,7 +19,6 @@ from __future__ import annotations
 from pathlib import Path
 
 RESULTS = "results"
-DONE = "done"  # written last, atomically, by `sd train`: the marker Snakemake waits for
 
 
 def task_slug(task: str) -> str:

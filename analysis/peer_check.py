@@ -33,6 +33,7 @@ import pandas as pd
 import yaml
 
 from analysis import labels
+from sd.agent import rundir
 
 DEFAULT_AFTER = 1 / 3        # the issue's "every evaluation after the first third"
 TRAIN_KEY = "train/return"   # the training episodes' return in metrics.jsonl (both sides)
@@ -123,7 +124,7 @@ def eval_policy(run_dir) -> str:
     """How a run's evaluation acts: config.yaml's eval_policy (ours; the peer script records
     its peer's), or "unrecorded"."""
     try:
-        config = yaml.safe_load((Path(run_dir) / "config.yaml").read_text()) or {}
+        config = yaml.safe_load((Path(run_dir) / rundir.CONFIG).read_text()) or {}
     except (OSError, yaml.YAMLError):
         return "unrecorded"
     return str(config.get("eval_policy", "unrecorded"))

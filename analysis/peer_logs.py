@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sd.agent.runlog import read_live_jsonl
+from sd.agent.rundir import read_jsonl
 
 # dreamerv3-torch's metric names (models.py: tensorstats(value.mode(), "value"), of the lambda
 # returns "target", of the imagined rewards "imag_reward"; "kl" before free bits) -> ours
@@ -43,7 +43,7 @@ def metrics_rows(peer_metrics_path) -> list[dict]:
     actor/ret_scale = max(1, EMA_095 - EMA_005)."""
     by_step: dict[int, dict] = {}
     episodes: dict[int, int] = {}                 # training episodes logged at each step
-    for row in resumed_branch(read_live_jsonl(Path(peer_metrics_path))):
+    for row in resumed_branch(read_jsonl(Path(peer_metrics_path), live=True)):
         if "step" not in row or "eval_return" in row or len(row) == 1:   # evaluations, bare steps
             continue
         step = int(row["step"])
@@ -89,7 +89,7 @@ def eval_rows(peer_metrics_path, eval_dir=None) -> list[dict]:
     `returns` lists each episode's return when eval_episodes consecutive saved episodes
     average to the logged eval_return; otherwise it is [return_mean]."""
     rows: list[dict] = []
-    for row in read_live_jsonl(Path(peer_metrics_path)):
+    for row in read_jsonl(Path(peer_metrics_path), live=True):
         if "eval_return" not in row or "step" not in row:
             continue
         step = int(row["step"])

@@ -22,16 +22,16 @@ import time
 from pathlib import Path
 
 from analysis import paths
-from sd.agent.runlog import LOG_FILES, read_live_jsonl      # light: no torch at import
+from sd.agent import rundir      # light: no torch at import
 
 STALE_S = 600.0
-LOGS = (*LOG_FILES, "train.log")         # what a run writes as it goes (train.log: train_shell)
+LOGS = (*rundir.LOG_FILES, rundir.TRAIN_LOG)         # what a run writes as it goes
 
 
 def _rows(path: Path) -> list[dict] | None:
     """A log's rows ([] when absent), None when it is damaged (a bad line before the last)."""
     try:
-        return read_live_jsonl(path) if path.exists() else []
+        return rundir.read_jsonl(path, live=True) if path.exists() else []
     except ValueError:
         return None
 
@@ -42,7 +42,7 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     resumes it), running, stopped, damaged (a log that does not parse) or not started."""
     folder = root / run.dir
     steps = int(run.settings.get("steps") or 0)
-    metrics, evals = _rows(folder / "metrics.jsonl"), _rows(folder / "eval.jsonl")
+    metrics, evals = _rows(folder / rundir.METRICS), _rows(folder / rundir.EVALS)
     damaged = metrics is None or evals is None
     metrics, evals = metrics or [], evals or []
     logged = [r["step"] for r in (metrics[-1:] + evals[-1:]) if "step" in r]
@@ -51,7 +51,7 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     written = [p.stat().st_mtime for p in (folder / name for name in LOGS) if p.exists()]
     if damaged:
         state = "damaged"
-    elif (folder / paths.DONE).exists():
+    elif (folder / rundir.DONE).exists():
         state = "finished" if step >= steps else "to extend"
     elif written and now - max(written) <= stale_s:
         state = "running"

@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 
 from analysis import paths
+from sd.agent import rundir
 from analysis.baselines import BASELINES_DIR, META_FILE, baseline_methods
 from sd.errors import UserError, unknown
 from sd.masks.base import FITTED_KINDS, MaskSpec, parse_spec
@@ -59,7 +60,7 @@ class StudyRun:
 
     @property
     def done(self) -> str:
-        return f"{self.dir}/{paths.DONE}"
+        return f"{self.dir}/{rundir.DONE}"
 
     @property
     def mask_model_dir(self) -> str | None:

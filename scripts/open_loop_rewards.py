@@ -37,20 +37,21 @@ from sd.errors import UserError  # noqa: E402
 
 def load_run(folder: Path, device: str = "cpu"):
     """The agent, replay and config of a run folder's resume checkpoint (ckpt/latest.pt)."""
+    from sd.agent import rundir
     from sd.agent.agent import Agent
     from sd.agent.checkpoint import load_checkpoint
     from sd.agent.config import config_from_values
     from sd.agent.replay import Replay
     from sd.methods import load_method
 
-    path = folder / "ckpt" / "latest.pt"
+    path = folder / rundir.CKPT_DIR / rundir.LATEST_CKPT
     if not path.is_file():
         raise UserError(f"{folder}: no ckpt/latest.pt (a run with `keep_checkpoint: true`, or one "
                         f"still training, has one)")
     ckpt = load_checkpoint(path)
     cfg = config_from_values(ckpt["config"], ckpt["config"]["size"])
     spec = load_method(cfg.method)
-    replay = Replay(cfg.replay_capacity, cfg.replay_chunk, folder / "ckpt" / "replay", cfg.seed)
+    replay = Replay(cfg.replay_capacity, cfg.replay_chunk, folder / rundir.CKPT_DIR / "replay", cfg.seed)
     try:   # read-only: a run still training has chunk files past its checkpoint; keep them
         replay.load_state_dict(ckpt["replay"], prune=False)
     except (OSError, ValueError, KeyError) as exc:

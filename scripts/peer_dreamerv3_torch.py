@@ -94,7 +94,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.peer_logs import eval_rows as convert, metrics_rows  # noqa: E402,F401  (light: no torch)
-from sd.agent.runlog import read_live_jsonl  # noqa: E402
+from sd.agent import rundir  # noqa: E402
+from sd.agent.rundir import read_jsonl  # noqa: E402
 
 PEER = "NM512/dreamerv3-torch"
 LOGDIR = "peer_logdir"
@@ -125,7 +126,7 @@ def write_jsonl(path: Path, rows: list[dict]) -> None:
 
 
 def write_eval(out: Path, rows: list[dict]) -> None:
-    write_jsonl(out / "eval.jsonl", rows)
+    write_jsonl(out / rundir.EVALS, rows)
 
 
 # -------------------------------------------------------------------------------- child
@@ -232,14 +233,14 @@ def _refresh(out: Path, logdir: Path) -> list[dict]:
         return seen[1]
     rows = convert(metrics, logdir / "eval_eps")
     write_eval(out, rows)
-    write_jsonl(out / "metrics.jsonl", metrics_rows(metrics))   # its training metrics, our names
+    write_jsonl(out / rundir.METRICS, metrics_rows(metrics))   # its training metrics, our names
     _REFRESHED[metrics] = ((stat.st_size, stat.st_mtime_ns), rows)
     return rows
 
 
 def _last_step(logdir: Path) -> int | None:
     try:
-        rows = read_live_jsonl(logdir / "metrics.jsonl")
+        rows = read_jsonl(logdir / "metrics.jsonl", live=True)
     except (OSError, ValueError):
         return None
     return int(rows[-1]["step"]) if rows and "step" in rows[-1] else None
@@ -314,7 +315,7 @@ def run(args) -> int:
         raise UsageError(f"--repo {repo or '(none given)'}: not a dreamerv3-torch checkout (needs dreamer.py and configs.yaml; "
                          f"git clone https://github.com/NM512/dreamerv3-torch DIR; in a study, "
                          f"export SD_PEER_DREAMERV3_TORCH=DIR)")
-    if (out / "done").is_file():
+    if (out / rundir.DONE).is_file():
         print(f"{out}: already done ({out / 'done'}); delete it to train again")
         return 0
     repair.check_resumable((out / LOGDIR).resolve())
@@ -331,7 +332,7 @@ def run(args) -> int:
               "eval_policy": "mode",            # its evaluation acts with the actor's mode (dreamer.py:97-99)
               "peer_config": config, "peer_overrides": overrides, "mapping": mapping,
               "notes": notes, "ours": to_dict(cfg), "source": source}
-    old = out / "config.yaml"
+    old = out / rundir.CONFIG
     if old.is_file() and (logdir / "latest.pt").is_file():
         before = (yaml.safe_load(old.read_text()) or {}).get("peer_config") or {}
         changed = sorted(k for k in set(config_map.flat(before)) | set(config_map.flat(config))
@@ -345,9 +346,9 @@ def run(args) -> int:
         print(f"  {line}")
     for line in notes:
         print(f"  note: {line}")
-    atomic_write_text(out / "config.yaml", yaml.safe_dump(record, sort_keys=False))
+    atomic_write_text(out / rundir.CONFIG, yaml.safe_dump(record, sort_keys=False))
     prov = _provenance(repo, args.threads)
-    old_prov = out / "provenance.json"
+    old_prov = out / rundir.PROVENANCE
     if (logdir / "latest.pt").is_file() and old_prov.is_file():
         first = json.loads(old_prov.read_text())
         moved = repair.set_aside_unsaved_episodes(logdir, int(config["eval_every"]) // int(config["action_repeat"]))
@@ -384,7 +385,7 @@ def run(args) -> int:
     summary = {"peer": PEER, "peer_commit": prov.get("peer_commit"), "evaluations": len(rows),
                "final_step": rows[-1]["step"], "final_return": rows[-1]["return_mean"],
                "wall_s": wall, "peer_exit": rc, "stopped_after_final_eval": stopped}
-    atomic_write_json(out / "done", summary)       # last: the run is complete
+    atomic_write_json(out / rundir.DONE, summary)       # last: the run is complete
     print(f"done: {len(rows)} evaluations, final return {rows[-1]['return_mean']:.1f} at step "
           f"{rows[-1]['step']}, {wall:.0f} s -> {out / 'eval.jsonl'}")
     return 0

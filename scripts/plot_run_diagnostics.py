@@ -34,7 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from analysis.peer_logs import PEER_KEYS, metrics_rows  # noqa: E402
 from sd.atomic import atomic_save_figure  # noqa: E402
-from sd.agent.runlog import read_live_jsonl  # noqa: E402
+from sd.agent import rundir  # noqa: E402
+from sd.agent.rundir import read_jsonl  # noqa: E402
 from sd.errors import UserError  # noqa: E402
 
 REAL = ("train/return", "train/length")
@@ -53,7 +54,7 @@ PEER_METRICS = Path("peer_logdir") / "metrics.jsonl"
 
 def _read(path: Path) -> list[dict]:
     try:
-        return read_live_jsonl(path)      # a half-written last line is left out
+        return read_jsonl(path, live=True)      # a half-written last line is left out
     except ValueError as exc:
         raise UserError(str(exc)) from None
 
@@ -64,7 +65,7 @@ def read_metrics(folder: Path) -> list[dict]:
     folder it wrote before it did); a half-written last line is skipped, a folder without
     the file or without the agent's metrics is a UserError."""
     folder = Path(folder)
-    path, needed = folder / "metrics.jsonl", NEEDED
+    path, needed = folder / rundir.METRICS, NEEDED
     peer = (folder / PEER_METRICS).is_file()
     if peer:
         needed = sorted(PEER_KEYS.values())

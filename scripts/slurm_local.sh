@@ -67,6 +67,10 @@ SelectType=select/cons_tres
 SelectTypeParameters=CR_Core_Memory
 ReturnToService=2
 MinJobAge=600
+# seconds between a cancel's (or the time limit's) SIGTERM and its SIGKILL: time for a
+# training run to reach its episode end and checkpoint there (clusters set their own;
+# a run killed sooner resumes from its last ckpt_every checkpoint)
+KillWait=120
 SlurmctldTimeout=30
 SlurmdTimeout=30
 $node State=UNKNOWN

@@ -28,20 +28,17 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from analysis import figures, labels, paths, reference  # noqa: E402
-from analysis.aggregate import load_runs, read_jsonl  # noqa: E402
+from analysis.aggregate import load_runs  # noqa: E402
+from sd.agent import rundir  # noqa: E402
 
 
-# A run folder's files that are worth keeping when the folder is gone, all small (an 80k-step
-# run's metrics.jsonl is ~50 KB): what snapshot_curves and scripts/plot_run_diagnostics.py
-# read, and the config and provenance that say what the numbers are of.
-SMALL_FILES = ("eval.jsonl", "metrics.jsonl", "config.yaml", "provenance.json")
 
 
 def run_records(root: Path) -> list[dict]:
     """Every run folder under root (<task>/<method>/seed<k>/) with an eval.jsonl."""
     return [{"task": task, "method": method, "seed": seed, "dir": str(folder),
-             "done": (folder / paths.DONE).exists()}
-            for task, method, seed, folder in paths.run_dirs(root, "eval.jsonl")]
+             "done": (folder / rundir.DONE).exists()}
+            for task, method, seed, folder in paths.run_dirs(root, rundir.EVALS)]
 
 
 def run_config(run: Path) -> dict:
@@ -49,7 +46,7 @@ def run_config(run: Path) -> dict:
     import yaml
 
     try:
-        config = yaml.safe_load((run / "config.yaml").read_text())
+        config = yaml.safe_load((run / rundir.CONFIG).read_text())
     except (OSError, yaml.YAMLError):
         return {}
     return config if isinstance(config, dict) else {}
@@ -65,7 +62,7 @@ def eval_every(run: Path) -> int | None:
             return every
     except (TypeError, ValueError):
         pass
-    steps = sorted({row["step"] for row in read_jsonl(run / "eval.jsonl")})
+    steps = sorted({row["step"] for row in rundir.read_jsonl(run / rundir.EVALS)})
     gaps = [b - a for a, b in zip(steps, steps[1:])]
     return max(set(gaps), key=gaps.count) if gaps else None
 
@@ -127,7 +124,7 @@ def main(argv=None) -> int:
     p.add_argument("--title", default=None)
     p.add_argument("--out", required=True, help="output stem (.png and .pdf are written)")
     p.add_argument("--copy-evals", type=Path, default=None,
-                   help="also copy each run's small files (" + ", ".join(SMALL_FILES)
+                   help="also copy each run's small files (" + ", ".join(rundir.SMALL_FILES)
                         + ") under this folder (same layout)")
     p.add_argument("--peer-check", default=None, metavar="OURS,PEER",
                    help="also write <out>-peer-check.md: OURS against PEER's seed range")
@@ -194,7 +191,7 @@ def main(argv=None) -> int:
         for r in records:
             dst = args.copy_evals / Path(r["dir"]).relative_to(args.runs)
             dst.mkdir(parents=True, exist_ok=True)
-            for name in SMALL_FILES:
+            for name in rundir.SMALL_FILES:
                 if (Path(r["dir"]) / name).exists():
                     shutil.copy(Path(r["dir"]) / name, dst / name)
     return 0

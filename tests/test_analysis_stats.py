@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from analysis import stats
-from analysis.aggregate import RunLogError, discover_runs, load_run, load_runs, read_jsonl
+from analysis.aggregate import discover_runs, load_run, load_runs
+from sd.agent.rundir import RunLogError, read_jsonl
 
 DATA_RUNS = Path(__file__).resolve().parent / "data" / "runs"
 
@@ -94,6 +95,16 @@ def test_malformed_logs_name_file_and_line(tmp_path):
     bad = tmp_path / "eval.jsonl"
     bad.write_text('{"step": 0, "return_mean": 1.0}\n{"step": 1, "retu\n')
     with pytest.raises(RunLogError, match=r"eval.jsonl:2: not JSON"):
+        read_jsonl(bad)
+    # a log still being written: its half-written last line is left out, an earlier bad one is not
+    assert read_jsonl(bad, live=True) == [{"step": 0, "return_mean": 1.0}]
+    bad.write_text('{"step": 0, "retu\n{"step": 1}\n')
+    with pytest.raises(RunLogError, match=r"eval.jsonl:1: not JSON"):
+        read_jsonl(bad, live=True)
+    bad.write_text('{"step": 0}\n{"return_mean": 1.0}\n[1]\n')
+    with pytest.raises(RunLogError, match=r"eval.jsonl:2: expected an object with 'step'"):
+        read_jsonl(bad, need=("step",))
+    with pytest.raises(RunLogError, match=r"eval.jsonl:3: expected an object$"):
         read_jsonl(bad)
     with pytest.raises(RunLogError, match="missing"):
         load_run({"task": "dmc/cheetah-run", "method": "dreamer", "seed": 0,

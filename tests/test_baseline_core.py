@@ -112,6 +112,20 @@ def test_baseline_hyperparameters_are_checked_and_coerced():
         resolve_hyper("mybl", Hyper, {"prototypes": 1.5})
 
 
+@pytest.mark.parametrize("given,bool_value", [("true", True), ("False", False), ("1", True), ("0", False)])
+def test_a_baseline_hyperparameter_and_a_config_field_read_a_value_alike(given, bool_value):
+    """One rule for --set values: a bool from true/false/1/0, an int from "3.0"."""
+    assert resolve_hyper("mybl", Hyper, {"frozen": given}).frozen is bool_value
+    assert make_config(size="tiny", sets=[f"keep_checkpoint={given}"]).keep_checkpoint is bool_value
+    assert resolve_hyper("mybl", Hyper, {"prototypes": "3.0"}).prototypes == 3
+    assert make_config(size="tiny", sets=["agent.units=3.0"]).agent.units == 3
+    for bad in ("maybe", "2"):      # (a --set value is YAML: "yes" is true there)
+        with pytest.raises(UserError, match=f"frozen={bad!r} is not a valid bool"):
+            resolve_hyper("mybl", Hyper, {"frozen": bad})
+        with pytest.raises(UserError, match=f"keep_checkpoint='?{bad}'? is not a valid bool"):
+            make_config(size="tiny", sets=[f"keep_checkpoint={bad}"])
+
+
 def _args(argv):
     p = argparse.ArgumentParser()
     add_train_arguments(p, "test methods")

@@ -21,7 +21,7 @@ THROWAWAY_RUN = baseline_file("throwaway", "fake_run.py")
 
 rule baseline_throwaway:
     output:
-        done=update(RESULTS + "/runs/{task}/throwaway/seed{seed}/" + paths.DONE),  # train_shell
+        done=update(RESULTS + "/runs/{task}/throwaway/seed{seed}/" + rundir.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/throwaway/seed{seed}.log",
     params:
@@ -215,7 +215,7 @@ def test_a_variant_the_baseline_yaml_does_not_name_is_unknown(tmp_path):
 
 @pytest.mark.parametrize("rules, message", [
     ("# nothing here yet\n", "error: baselines/throwaway/rules.smk defines no rule baseline_throwaway"),
-    (RULES.replace('"/runs/{task}/throwaway/seed{seed}/" + paths.DONE', '"/runs/{task}/throwaway/seed{seed}/finished"'),
+    (RULES.replace('"/runs/{task}/throwaway/seed{seed}/" + rundir.DONE', '"/runs/{task}/throwaway/seed{seed}/finished"'),
      "error: rule baseline_throwaway in baselines/throwaway/rules.smk must output "
      "results/smoke/runs/{task}/<method>/seed{seed}/done; it outputs "
      "results/smoke/runs/{task}/throwaway/seed{seed}/finished"),

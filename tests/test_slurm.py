@@ -4,6 +4,7 @@ anywhere), and jobs of the smoke study on a one-node SLURM cluster on this machi
 (scripts/slurm_local.sh; root with Debian's slurm-wlm and munge, which CI installs)."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -96,55 +97,103 @@ def cluster(tmp_path_factory):
         subprocess.run(["bash", str(SLURM_LOCAL), "stop"], env=env, timeout=120)
 
 
-def slurm_snakemake(env, work, *targets, extra=(), timeout=600):
-    """The smoke study's targets through profiles/slurm, GPU rules pointed at the `cpu`
-    partition (the node has no GPU); returns (exit status, output)."""
+# A small study of the smoke profile: a table of two methods (Dreamer and the random
+# baseline), a longer SD-GT run that is cancelled in the middle (checkpoints every episode)
+# and shown in the table too, and a run whose config is bad.
+STUDY = """\
+profile: smoke
+experiments:
+  main: {tasks: [dmc/cartpole-swingup], methods: [dreamer, random], seeds: [0]}
+  cancelled:
+    tasks: [dmc/cartpole-swingup]
+    methods: [sd-gt]
+    seeds: [0]
+    run: {size: tiny, steps: 1000, eval_every: 200, eval_episodes: 2, train_ratio: 16,
+          render_quality: fast, prefill: 100,
+          set: {episode_limit: 100, log_every: 100, agent.batch_size: 4, agent.batch_length: 16,
+                ckpt_every: 200}}
+  bad:
+    tasks: [dmc/cartpole-swingup]
+    methods: [sd-gt]
+    seeds: [1]
+    run: {set: {agent.no_such_key: 1}}
+tables:
+  final: {title: Final test return (SLURM), experiments: [main, cancelled]}
+figures: {}
+"""
+RUNS = "results/smoke/runs/dmc-cartpole-swingup"
+TABLES = [f"results/smoke/tables/final{ext}" for ext in (".md", ".csv", ".tex")]
+CANCELLED, BAD = f"{RUNS}/sd-gt/seed0", f"{RUNS}/sd-gt/seed1"
+
+
+def slurm_command(work, *targets, extra=()):
+    """Snakemake on the smoke study's targets through profiles/slurm, GPU rules pointed at
+    the `cpu` partition (the node has no GPU)."""
     # targets first: --set-resources and --configfile take every word after them
-    cmd = [str(SNAKEMAKE), *targets, "--profile", str(REPO / "profiles/slurm"), "-s", str(REPO / "Snakefile"),
-           "-d", str(work), "--config", "profile=smoke", *STATUS, "-j", "2",
-           "--set-resources", "train:slurm_partition=cpu", "train:gpu=0", "train:cpus_per_task=1",
-           "train:mem_mb=3000", "train:runtime=30",
-           # the smoke study's one thread (the profile gives training 4, here capped at the
-           # node's 2): the same threads as the local run, so the same reduction order
-           "--set-threads", "train=1", *extra]
-    result = subprocess.run(cmd, cwd=REPO, env={**env, "MUJOCO_GL": "egl"}, capture_output=True,
-                            text=True, timeout=timeout)
-    return result.returncode, result.stdout + result.stderr
+    return [str(SNAKEMAKE), *targets, "--profile", str(REPO / "profiles/slurm"), "-s", str(REPO / "Snakefile"),
+            "-d", str(work), "--config", "profile=smoke", *STATUS, "-j", "2",
+            "--set-resources", "train:slurm_partition=cpu", "train:gpu=0", "train:cpus_per_task=1",
+            "train:mem_mb=3000", "train:runtime=30",
+            # the smoke study's one thread (the profile gives training 4, here capped at the
+            # node's 2): the same threads as the local run, so the same reduction order
+            "--set-threads", "train=1", *extra]
 
 
-def test_a_training_run_as_an_sbatch_job_gives_the_local_runs_numbers(cluster, tmp_path):
-    """A smoke training run as a SLURM job gives the evaluations the same run gives when
-    Snakemake runs it itself (same seed, threads and machine: the same numbers)."""
-    targets = ["results/smoke/runs/dmc-cartpole-swingup/dreamer/seed0/done"]
-    rc, out = slurm_snakemake(cluster, tmp_path / "slurm", *targets)
-    assert rc == 0, out[-4000:]
-    assert out.count("has been submitted with SLURM jobid") == 1
-    local = subprocess.run([str(SNAKEMAKE), *targets, "-s", str(REPO / "Snakefile"), "-d", str(tmp_path / "local"),
-                            "-j", "2", "--config", "profile=smoke"], cwd=REPO,
-                           env={**os.environ, "MUJOCO_GL": "egl"}, capture_output=True, text=True,
-                           timeout=600)
-    assert local.returncode == 0, local.stdout[-3000:] + local.stderr[-3000:]
-    for target in targets:
-        evals = Path(target).parent / "eval.jsonl"
-        assert (tmp_path / "slurm" / evals).read_text() == (tmp_path / "local" / evals).read_text()
+def _job_of(env, comment: str) -> str | None:
+    """The SLURM job id whose comment (the plugin's `rule_<rule>_wildcards_<values>`) ends so."""
+    listed = subprocess.run(["squeue", "--noheader", "-o", "%i %k"], env=env, capture_output=True,
+                            text=True, timeout=60).stdout
+    return next((line.split()[0] for line in listed.splitlines() if line.endswith(comment)), None)
 
 
-def test_a_failing_job_is_one_line_and_the_others_go_on(cluster, tmp_path):
-    """A run whose config is bad (a --set key no RunConfig has) fails its job with the
-    suite's one-line error; keep-going lets the other run finish."""
+def test_a_study_through_slurm_gives_the_local_tables_through_a_cancel_and_a_failing_job(
+        cluster, tmp_path, long_timeout):
+    """The same study through profiles/slurm (every job an sbatch job) and by Snakemake
+    itself gives the same table and the same evaluations (same seeds, threads and machine),
+    although SLURM cancels one run in the middle: its job fails, the profile's retry resubmits
+    it, and it resumes from its checkpoint (its log says so) without repeating an evaluation.
+    A run with a bad config fails with the suite's one-line error, and the others go on."""
     study = tmp_path / "study.yaml"
-    study.write_text(
-        "profile: smoke\n"
-        "experiments:\n"
-        "  good: {tasks: [dmc/cartpole-swingup], methods: [dreamer], seeds: [0]}\n"
-        "  bad: {tasks: [dmc/cartpole-swingup], methods: [sd-gt], seeds: [0],\n"
-        "        run: {set: {agent.no_such_key: 1}}}\n"
-        "tables: {}\nfigures: {}\n")
-    good = "results/smoke/runs/dmc-cartpole-swingup/dreamer/seed0/done"
-    bad = "results/smoke/runs/dmc-cartpole-swingup/sd-gt/seed0/done"
-    rc, out = slurm_snakemake(cluster, tmp_path / "work", good, bad,
-                              extra=["--configfile", str(study), "--retries", "0"])
-    assert rc != 0
-    assert (tmp_path / "work" / good).exists() and not (tmp_path / "work" / bad).exists()
-    log = (tmp_path / "work" / "results/smoke/logs/train/dmc-cartpole-swingup/sd-gt/seed0.log").read_text()
-    assert "agent.no_such_key" in log and "Traceback" not in log, log[-2000:]
+    study.write_text(STUDY)
+    slurm, local = tmp_path / "slurm", tmp_path / "local"
+    env = {**cluster, "MUJOCO_GL": "egl"}
+    # beside the SLURM study, which waits on the scheduler most of its time
+    local_proc = subprocess.Popen(
+        [str(SNAKEMAKE), *TABLES, "-s", str(REPO / "Snakefile"), "-d", str(local), "-j", "1",
+         "--config", "profile=smoke", "--configfile", str(study)],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(slurm_command(slurm, *TABLES, f"{BAD}/done", extra=["--configfile", str(study)]),
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        ckpt, deadline, job = slurm / CANCELLED / "ckpt/latest.pt", time.monotonic() + long_timeout, None
+        while job is None and proc.poll() is None and time.monotonic() < deadline:
+            if ckpt.exists():                 # the first checkpoint is on disk: cancel it now
+                job = _job_of(env, "_sd-gt_0")
+            time.sleep(0.5)
+        assert job is not None, "the SD-GT run never ran as a SLURM job past its first checkpoint"
+        subprocess.run(["scancel", job], env=env, check=True, timeout=60)
+        output = proc.communicate(timeout=long_timeout)[0]
+        local_output = local_proc.communicate(timeout=long_timeout)[0]
+    finally:
+        for p in (proc, local_proc):
+            if p.poll() is None:
+                p.kill()
+    assert local_proc.returncode == 0, local_output[-3000:]
+    assert proc.returncode != 0, output[-3000:]                     # the bad run failed
+    assert output.count("has been submitted with SLURM jobid") >= 6, output[-3000:]   # 4 runs, 2 retries, table
+    for table in TABLES:
+        assert (slurm / table).read_text() == (local / table).read_text(), table
+    for run in (f"{RUNS}/dreamer/seed0", f"{RUNS}/random/seed0", CANCELLED):
+        assert (slurm / run / "eval.jsonl").read_text() == (local / run / "eval.jsonl").read_text(), run
+    # the cancelled run: stopped at an episode end after a checkpoint, resumed, each
+    # evaluation once
+    log = (slurm / CANCELLED / "train.log").read_text()
+    assert "sd: stopped by SIGTERM at env step" in log and "checkpoint written" in log, log[-2000:]
+    assert "from its checkpoint at env step" in log and "Traceback" not in log, log[-2000:]
+    steps = [json.loads(line)["step"] for line in (slurm / CANCELLED / "eval.jsonl").read_text().splitlines()]
+    assert steps == [0, 200, 400, 600, 800, 1000]
+    # the bad run: one line naming the key, in its job's log
+    assert not (slurm / BAD / "done").exists()
+    bad_log = (slurm / "results/smoke/logs/train/dmc-cartpole-swingup/sd-gt/seed1.log").read_text()
+    assert "agent.no_such_key" in bad_log and "Traceback" not in bad_log, bad_log[-2000:]

@@ -137,6 +137,7 @@ def test_kill9_resume_matches_uninterrupted_run(tmp_path, capsys, long_timeout):
     assert "corrupt checkpoint" in err and len(err.splitlines()) == 1
 
     assert main(train_args(crashed, steps, method, extra=extra)) == 0   # resume and finish
+    assert "from its checkpoint at env step 300" in capsys.readouterr().err   # the log says where
     ref_metrics, got_metrics = rows(ref / "metrics.jsonl"), rows(crashed / "metrics.jsonl")
     assert [r["step"] for r in got_metrics] == [r["step"] for r in ref_metrics]
     assert strip_timing(got_metrics) == strip_timing(ref_metrics)

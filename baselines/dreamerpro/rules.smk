@@ -8,7 +8,7 @@ DREAMERPRO_TRAIN = baseline_file("dreamerpro", "train.py")
 
 rule baseline_dreamerpro:
     output:
-        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + rundir.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:

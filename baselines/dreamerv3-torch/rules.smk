@@ -44,7 +44,7 @@ def peer_dreamerv3_torch_args(wildcards):
 
 rule baseline_dreamerv3_torch:
     output:
-        done=RESULTS + "/runs/{task}/dreamerv3-torch/seed{seed}/" + paths.DONE,
+        done=RESULTS + "/runs/{task}/dreamerv3-torch/seed{seed}/" + rundir.DONE,
     log:
         RESULTS + "/logs/train/{task}/dreamerv3-torch/seed{seed}.log",
     params:

@@ -49,6 +49,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     import sd.envs
+    from sd.agent import rundir
     from sd.atomic import atomic_write_text as atomic_write   # 0644, no temp file left on error
     from sd.errors import UserError
 
@@ -62,10 +63,10 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
-    atomic_write(out / "config.yaml", yaml.safe_dump({"baseline": "random", **vars(args)}))
+    atomic_write(out / rundir.CONFIG, yaml.safe_dump({"baseline": "random", **vars(args)}))
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                             cwd=Path(__file__).resolve().parent).stdout.strip() or None
-    atomic_write(out / "provenance.json", json.dumps({
+    atomic_write(out / rundir.PROVENANCE, json.dumps({
         "git_commit": commit, "python": platform.python_version(), "device": "cpu",
         "numpy": np.__version__, "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=1))
     rows, start = [], time.time()
@@ -77,10 +78,10 @@ def main(argv=None) -> int:
                      "iou_mean": None, "ious": None})
         print(f"step {step}: return {rows[-1]['return_mean']:.1f}", file=sys.stderr, flush=True)
     env.close()
-    atomic_write(out / "eval.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+    atomic_write(out / rundir.EVALS, "".join(json.dumps(r) + "\n" for r in rows))
     summary = {"baseline": "random", "evaluations": len(rows), "wall_s": time.time() - start,
                "final_return": rows[-1]["return_mean"]}
-    atomic_write(out / "done", json.dumps(summary, indent=1))  # last: the run is complete
+    atomic_write(out / rundir.DONE, json.dumps(summary, indent=1))  # last: the run is complete
     return 0
 
 

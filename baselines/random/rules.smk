@@ -21,7 +21,7 @@ RANDOM_EVALUATE = baseline_file("random", "evaluate.py")
 
 rule baseline_random:
     output:
-        done=RESULTS + "/runs/{task}/random/seed{seed}/" + paths.DONE,
+        done=RESULTS + "/runs/{task}/random/seed{seed}/" + rundir.DONE,
     log:
         RESULTS + "/logs/train/{task}/random/seed{seed}.log",
     params:

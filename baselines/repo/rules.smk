@@ -9,7 +9,7 @@ REPO_TRAIN = baseline_file("repo", "train.py")
 
 rule baseline_repo:
     output:
-        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + rundir.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:

@@ -7,7 +7,7 @@ TDMPC2_TRAIN = baseline_file("tdmpc2", "train.py")
 
 rule baseline_tdmpc2:
     output:
-        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + rundir.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:

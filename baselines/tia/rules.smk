@@ -4,7 +4,7 @@ TIA_TRAIN = baseline_file("tia", "train.py")
 
 rule baseline_tia:
     output:
-        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + rundir.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:

@@ -29,6 +29,9 @@ set-resources:
     cpus_per_task: 4
     mem_mb: 32000
     runtime: 4320
+    # SIGTERM to the training command 10 minutes before the time limit: it stops at its
+    # episode end after a checkpoint, the job fails, and the retry resumes from there
+    slurm_extra: "--signal=TERM@600"
   # The baselines' training runs (baselines/<name>/rules.smk; a `-` in a folder name is `_`
   # in its rule's) need the same; `random` and the dreamerv3-torch reference as well, so
   # that a profile listing them never falls back to the 30-minute CPU default.

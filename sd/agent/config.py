@@ -259,23 +259,34 @@ def _coerce(key, fld, current, value):
             raise UserError(f"{key} expects a mapping, got {value!r}")
         return {**current, **{k: float(v) for k, v in value.items()}}
     kind = type(current) if current is not None else None
+    if kind is str or fld.name in ("mask_model", "mask_model_digest"):
+        return None if value is None else str(value)
     try:
-        if kind is bool:
-            if isinstance(value, str):
-                if value.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                return value.lower() in ("true", "1")
-            return bool(value)
-        if kind is int:
-            if isinstance(value, float) and not value.is_integer():
-                raise ValueError
-            return int(float(value)) if isinstance(value, str) else int(value)
-        if kind is float:
-            return float(value)
-        if kind is str or fld.name in ("mask_model", "mask_model_digest"):
-            return None if value is None else str(value)
+        return coerce_scalar(kind, value)
     except (TypeError, ValueError):
         raise UserError(f"{key}={value!r} is not a valid {kind.__name__}") from None
+
+
+def coerce_scalar(kind, value):
+    """`value` (from YAML or a --set string) as a bool, int or float field takes it, the one
+    rule for every config field and baseline hyperparameter: bools from true/false/1/0
+    (any case), ints from integral numbers or strings ("3", "3.0"), floats from numbers or
+    strings; a ValueError otherwise. Other kinds pass the value through."""
+    if kind is bool:
+        if isinstance(value, str):
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(value)
+            return value.lower() in ("true", "1")
+        if isinstance(value, (int, float)) and value not in (0, 1):
+            raise ValueError(value)
+        return bool(value)
+    if kind is int:
+        number = float(value) if isinstance(value, str) else value
+        if isinstance(number, bool) or not float(number).is_integer():
+            raise ValueError(value)
+        return int(number)
+    if kind is float:
+        return float(value)
     return value
 
 

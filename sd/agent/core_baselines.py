@@ -7,6 +7,7 @@ import dataclasses
 import typing
 from pathlib import Path
 
+from sd.agent.config import coerce_scalar
 from sd.errors import UserError, unknown
 
 
@@ -28,18 +29,7 @@ def resolve_hyper(name: str, hyper_cls, given: dict):
                 continue
             current = kinds[0]()
         try:
-            if isinstance(current, bool):
-                if isinstance(value, str):
-                    if value.lower() not in ("true", "false"):
-                        raise ValueError
-                    value = value.lower() == "true"
-                value = bool(value)
-            elif isinstance(current, int):
-                if isinstance(value, float) and not value.is_integer():
-                    raise ValueError
-                value = int(value)
-            elif isinstance(current, float):
-                value = float(value)
+            value = coerce_scalar(type(current), value)
         except (TypeError, ValueError):
             raise UserError(f"{name} hyperparameter {key}={value!r} is not a valid "
                             f"{type(current).__name__}") from None

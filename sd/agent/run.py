@@ -31,7 +31,8 @@ import yaml
 
 from sd.agent.agent import Agent, to_torch
 from sd.agent.checkpoint import CKPT_VERSION, global_rng_state, load_checkpoint, set_global_rng_state
-from sd.agent.config import RESUMABLE_CHANGES, RunConfig, config_differences, default_threads, flatten, to_dict
+from sd.agent import rundir
+from sd.agent.config import RunConfig, default_threads, to_dict
 from sd.agent.driver import Driver, episode_seed, evaluate, make_env
 from sd.agent.progress import EvalProgress, training_bar
 from sd.agent.replay import Replay
@@ -183,15 +184,12 @@ class Run:
         import sd.envs
         if cfg.task not in sd.envs.TASKS:
             raise unknown("task", cfg.task, sd.envs.TASKS)
-        self.ckpt_dir = out / "ckpt"
-        self.ckpt_path = self.ckpt_dir / "latest.pt"
+        self.ckpt_dir = out / rundir.CKPT_DIR
+        self.ckpt_path = self.ckpt_dir / rundir.LATEST_CKPT
         ckpt = load_checkpoint(self.ckpt_path) if self.ckpt_path.exists() else None
         if ckpt is not None:
-            shown = config_changes(ckpt["config"], to_dict(cfg))
-            if shown:
-                raise UserError(f"checkpoint {self.ckpt_path} is from another config ({shown}); "
-                                f"use another --out or delete {out} to start over")
-            (out / "done").unlink(missing_ok=True)   # a finished run being extended is unfinished again
+            rundir.check_resumable(self.ckpt_path, ckpt["config"], cfg)
+            (out / rundir.DONE).unlink(missing_ok=True)   # a finished run being extended is unfinished again
         out.mkdir(parents=True, exist_ok=True)
         self.threads = setup_torch(cfg)
         if ckpt is None:
@@ -214,9 +212,12 @@ class Run:
         self.keys = None                               # replay keys, from the first observation
         self._write_config_and_provenance(resumed=ckpt is not None)
         self.log = RunLog(out, ckpt["log_offsets"] if ckpt else None, purge_step=c.step if ckpt else None)
-        _drop_qualitative(out / "qual", after=c.step if ckpt else -1)   # as the logs are cut
+        _drop_qualitative(out / rundir.QUAL_DIR, after=c.step if ckpt else -1)   # as the logs are cut
         self.start_time = time.time()
         self.interval = {"time": time.time(), "step": c.step, "updates": c.updates}
+        if ckpt is not None:   # said in train.log, so a retried or preempted job shows where it went on
+            print(f"sd: resuming {out} from its checkpoint at env step {c.step:,} ({c.updates:,} updates, "
+                  f"{c.episodes:,} episodes); logged rows after it are dropped", file=sys.stderr, flush=True)
         self.bar = training_bar(cfg, c.step)
         self._term_at = int(os.environ.get(TERM_AT_STEP_ENV) or 0) or None   # test hook
 
@@ -276,7 +277,7 @@ class Run:
     def after_evaluation(self) -> None:
         """A qualitative PNG (the paper's rows) from the latest replay."""
         if len(self.replay) >= 2:
-            dump_qualitative(self.agent, self.replay, self.out / "qual" / f"step{self.counters.step:08d}.png",
+            dump_qualitative(self.agent, self.replay, self.out / rundir.QUAL_DIR / f"step{self.counters.step:08d}.png",
                              self.counters.step)
 
     # --- the run folder -------------------------------------------------------------------
@@ -284,9 +285,9 @@ class Run:
         cfg = self.cfg
         resolved = {**to_dict(cfg), "method_spec": self.spec.to_dict(), "env": self.driver.env.spec_info,
                     "derived": self.derived()}
-        atomic_write_text(self.out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+        atomic_write_text(self.out / rundir.CONFIG, yaml.safe_dump(resolved, sort_keys=False))
         prov = provenance(cfg.device, self.threads)
-        path = self.out / "provenance.json"
+        path = self.out / rundir.PROVENANCE
         if resumed and path.exists():
             first = json.loads(path.read_text())
             prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "from_step": self.counters.step}]}
@@ -324,7 +325,7 @@ class Run:
         with EvalProgress(cfg, c.step, self.bar) as progress:
             result = evaluate(self.agent, self.eval_drivers, cfg.eval_episodes, seeds,
                               self.eval_mode or cfg.eval_policy, gen, progress)
-        self.log.write("eval.jsonl", {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
+        self.log.write(rundir.EVALS, {"step": c.step, "updates": c.updates, **result}, c.step, "eval/")
         self.after_evaluation()
         c.evals += 1
         c.last_eval_step = c.step
@@ -339,7 +340,7 @@ class Run:
                "fps": (c.step - self.interval["step"]) / dt,
                "ups": (c.updates - self.interval["updates"]) / dt,
                "time": c.wall + now - self.start_time}
-        self.log.write("metrics.jsonl", row, c.step)
+        self.log.write(rundir.METRICS, row, c.step)
         c.last_log_step = c.step
         self.interval.update(time=now, step=c.step, updates=c.updates)
         if self.bar is not None:
@@ -372,19 +373,19 @@ class Run:
         """final.pt (the models), the CSV copies, then `done` (the summary) last."""
         cfg, c, out = self.cfg, self.counters, self.out
         final = {"version": CKPT_VERSION, "config": to_dict(cfg), "modules": self.agent.state_dict()}
-        atomic_write(out / "ckpt" / "final.pt", lambda f: torch.save(final, f), durable=True)
+        atomic_write(self.ckpt_dir / "final.pt", lambda f: torch.save(final, f), durable=True)
         self.log.export_csv()
-        evals = self.log.rows("eval.jsonl")
+        evals = self.log.rows(rundir.EVALS)
         summary = {"task": cfg.task, "method": cfg.method, "seed": cfg.seed, "steps": c.step,
                    "updates": c.updates, "episodes": c.episodes, "evals": len(evals),
                    "final_return_mean": evals[-1]["return_mean"] if evals else None,
                    "wall_seconds": c.wall + time.time() - self.start_time}
-        atomic_write(out / "done", lambda f: f.write(json.dumps(summary, indent=1).encode()), durable=True)
+        atomic_write(out / rundir.DONE, lambda f: f.write(json.dumps(summary, indent=1).encode()), durable=True)
         # The replay and the resume checkpoint are only needed to resume or extend; the
         # replay is the bulk of the folder (~12 KB a step). final.pt keeps the trained models.
         if not cfg.keep_checkpoint:
-            shutil.rmtree(out / "ckpt" / "replay", ignore_errors=True)
-            (out / "ckpt" / "latest.pt").unlink(missing_ok=True)
+            shutil.rmtree(self.ckpt_dir / "replay", ignore_errors=True)
+            self.ckpt_path.unlink(missing_ok=True)
         return summary
 
     def close(self) -> None:
@@ -403,10 +404,3 @@ def _drop_qualitative(folder: Path, after: int) -> None:
     for png in folder.glob("step*.png"):
         if png.stem[4:].isdigit() and int(png.stem[4:]) > after:
             png.unlink()
-
-
-def config_changes(old: dict, new: dict, ignore=RESUMABLE_CHANGES) -> str:
-    """'key: old -> new; ...' for the (first 8) differing keys; '' when none differ."""
-    diffs = config_differences(old, new, ignore=ignore)
-    a, b = flatten(old), flatten(new)
-    return "; ".join(f"{k}: {a.get(k)!r} -> {b.get(k)!r}" for k in diffs[:8])

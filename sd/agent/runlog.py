@@ -1,4 +1,4 @@
-"""Run-folder logging: JSONL rows (metrics.jsonl, eval.jsonl) that can be truncated back
+"""Run-folder logging: JSONL rows (rundir.LOG_FILES) that can be truncated back
 to a checkpoint's byte offsets on resume, TensorBoard scalars (purged past the resume
 step), metric averaging between log rows, atomic file writes, provenance."""
 from __future__ import annotations
@@ -13,30 +13,9 @@ import subprocess
 import time
 from pathlib import Path
 
+from sd.agent.rundir import LOG_FILES, TB_DIR
 from sd.atomic import atomic_write_text
 from sd.runtime import configure_process, cpu_facts, cpu_model, torch_numerics
-
-LOG_FILES = ("metrics.jsonl", "eval.jsonl")
-
-
-def read_live_jsonl(path: Path) -> list[dict]:
-    """Rows of a JSONL log that may still be written (ours or a peer's): a last line that
-    does not parse (a half-written append) is left out; a bad line before it is a
-    ValueError naming the file and line."""
-    lines = Path(path).read_text().split("\n")
-    rows = []
-    for lineno, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except json.JSONDecodeError:
-            if all(not rest.strip() for rest in lines[lineno:]):
-                break                             # the last line, half written
-            raise ValueError(f"{path}:{lineno}: not JSON") from None
-        if isinstance(row, dict):
-            rows.append(row)
-    return rows
 
 
 def clean(value):
@@ -56,7 +35,7 @@ class RunLog:
         if offsets is None:
             for name in LOG_FILES:
                 (self.out / name).unlink(missing_ok=True)
-            shutil.rmtree(self.out / "tb", ignore_errors=True)
+            shutil.rmtree(self.out / TB_DIR, ignore_errors=True)
         self.files = {}
         for name in LOG_FILES:
             path = self.out / name
@@ -65,7 +44,7 @@ class RunLog:
                 f.truncate(offsets.get(name, 0) if offsets else 0)
             self.files[name] = open(path, "a")
         from torch.utils.tensorboard import SummaryWriter
-        self.tb = SummaryWriter(str(self.out / "tb"), purge_step=purge_step)
+        self.tb = SummaryWriter(str(self.out / TB_DIR), purge_step=purge_step)
 
     def write(self, name: str, row: dict, step: int, prefix: str = "") -> None:
         row = {k: clean(v) for k, v in row.items()}

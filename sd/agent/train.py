@@ -19,11 +19,11 @@ import threading
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from sd.agent.agent import Agent
-from sd.agent.config import RESUMABLE_CHANGES, RunConfig, to_dict
-from sd.agent.run import Run, config_changes, default_obs_hook_factory
+from sd.agent import rundir
+from sd.agent.config import RunConfig
+from sd.agent.run import Run, default_obs_hook_factory
 from sd.errors import RunStopped, UserError
 from sd.methods import MethodSpec
 from sd.runtime import configure_process
@@ -150,37 +150,16 @@ class StopRequest:
 
 def finished_run(out: Path, cfg: RunConfig) -> dict | None:
     """The summary of the finished run in `out`, to reuse (after checking that it is this
-    config's); None when there is nothing to reuse: no `done`, or a finished run that kept
-    its checkpoint (keep_checkpoint) and is now asked for more steps with an otherwise equal
-    config -- then the run continues from that checkpoint (the rows after it are written
-    again, the same numbers: nothing before an evaluation depends on the step budget)."""
-    done = out / "done"
+    config's: rundir.check_reusable); None when there is nothing to reuse: no `done`, or a
+    finished run that kept its checkpoint and is now asked for more steps with an otherwise
+    equal config (rundir.extendable) -- then the run continues from that checkpoint (the
+    rows after it are written again, the same numbers: nothing before an evaluation depends
+    on the step budget)."""
+    done = out / rundir.DONE
     if not done.exists():
         return None
     summary = json.loads(done.read_text())
-    if (out / "ckpt" / "latest.pt").exists() and cfg.steps > summary.get("steps", cfg.steps):
-        try:
-            old = yaml.safe_load((out / "config.yaml").read_text())
-        except (OSError, yaml.YAMLError):
-            old = None
-        if isinstance(old, dict):
-            old = {k: v for k, v in old.items() if k not in ("method_spec", "env", "derived")}
-            if not config_changes(old, to_dict(cfg)):
-                return None              # Run drops `done` once the checkpoint has loaded
-    _check_finished_run(out, cfg)
+    if rundir.extendable(out, cfg, summary.get("steps", cfg.steps)):
+        return None                      # Run drops `done` once the checkpoint has loaded
+    rundir.check_reusable(out, cfg)
     return summary
-
-
-def _check_finished_run(out: Path, cfg: RunConfig) -> None:
-    """A finished run is reused only by the config that made it: asking a folder that holds
-    a finished 3,000-step run for 24,000 steps (or another size, method, ...) is an error,
-    never a silent reuse of the old numbers."""
-    try:
-        old = yaml.safe_load((out / "config.yaml").read_text())
-    except (OSError, yaml.YAMLError):
-        return                                   # an older layout: nothing to compare
-    old = {k: v for k, v in old.items() if k not in ("method_spec", "env", "derived")}
-    shown = config_changes(old, to_dict(cfg), ignore=RESUMABLE_CHANGES - {"steps"})
-    if shown:
-        raise UserError(f"{out} holds a finished run of another config ({shown}); "
-                        f"use another --out or delete {out} to run it again")

@@ -39,9 +39,9 @@ def check_baseline_rule(name: str) -> None:
 
     outputs = [strip_wildcard_constraints(str(o)) for o in workflow.get_rule(rule_name).output]
     expected = RESULTS + "/runs/{task}/"
-    if not any(o.startswith(expected) and o.endswith("/seed{seed}/" + paths.DONE) for o in outputs):
+    if not any(o.startswith(expected) and o.endswith("/seed{seed}/" + rundir.DONE) for o in outputs):
         sys.exit(f"error: rule {rule_name} in {where} must output "
-                 f"{expected}<method>/seed{{seed}}/{paths.DONE}; it outputs "
+                 f"{expected}<method>/seed{{seed}}/{rundir.DONE}; it outputs "
                  f"{', '.join(outputs) or 'nothing'}")
 
 

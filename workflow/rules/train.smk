@@ -18,7 +18,7 @@ rule train:
     input:
         unpack(train_inputs),
     output:
-        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE),  # train_shell
+        done=update(RESULTS + "/runs/{task}/{method}/seed{seed}/" + rundir.DONE),  # train_shell
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:
@@ -58,6 +58,6 @@ if _IDLE_BASELINES:
                 f"`baselines:` in configs/study/{study.profile}.yaml"
             ),
         output:
-            RESULTS + "/runs/{task}/{method}/seed{seed}/" + paths.DONE,
+            RESULTS + "/runs/{task}/{method}/seed{seed}/" + rundir.DONE,
         wildcard_constraints:
             method="|".join(map(re.escape, _IDLE_BASELINES)),
