@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from analysis.study import DEFAULT_PROFILE, PROFILES_DIR, baseline_names, profile_names
-from sd import cli
+from sd import catalogue, cli
 from sd.envs import TASKS
 from sd.envs.tasks import load_tasks
 from sd.masks.base import FITTED_KINDS, parse_spec
@@ -48,9 +48,9 @@ def test_list_tasks_names_every_task_with_its_description(capsys):
 
 
 def test_list_methods_marks_the_methods_that_take_a_mask_model(capsys):
-    from sd.methods import METHODS_FILE, load_method, method_names
+    from sd.methods import load_method, method_names
     from sd.methods import method_table as _method_table
-    assert cli.METHODS_FILE == METHODS_FILE                    # the same table sd.methods loads
+    assert catalogue.method_table is _method_table            # the same table sd.methods loads
     code, out, _ = run_main(capsys, "list", "methods")
     assert code == 0
     listed = rows(out)
@@ -115,7 +115,7 @@ def test_train_help_names_tasks_methods_and_sizes(capsys):
     for task in TASKS:
         base = task.removesuffix("-sparse")
         assert task in text or f"{base}[-sparse]" in text, task
-    for method in cli.method_table():
+    for method in catalogue.method_table():
         assert method in text, method
     assert "optionally with @MODEL" in text and "segformer-N, persam-1, corrupt-OP" in text
     from sd.agent.config import SIZES

@@ -66,3 +66,12 @@ def test_no_import_cycles_between_modules():
 def test_the_cycle_finder_finds_a_cycle():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_nothing_imports_the_top_cli():
+    """sd.cli loads the subcommands' modules by name (importlib), an edge this graph cannot
+    see: a subcommand importing sd.cli back (for help text, say) would be a hidden loop.
+    Help text lives in sd.catalogue, which imports no CLI."""
+    graph = _graph()
+    assert not [name for name, deps in graph.items() if "sd.cli" in deps]
+    assert not [dep for dep in graph["sd.catalogue"] if dep.endswith(".cli")]

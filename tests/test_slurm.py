@@ -62,6 +62,7 @@ def test_a_paper_training_job_asks_for_what_the_profile_promises(tmp_path):
 
     assert value("-p") == "gpu" and "--gpus=1" in args and "--cpus-per-task=4" in args
     assert value("--mem") == "32000" and value("-t") == "4320"        # MB, minutes
+    assert "--signal=TERM@600" in args          # a stop at its episode end before the limit
     assert value("-D") == str(work) and "--export=ALL" in args
     wrapped = next(a for a in args if a.startswith("--wrap="))
     assert "--target-jobs 'train:task=dmc-cheetah-run,method=dreamer,seed=0'" in wrapped

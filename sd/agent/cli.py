@@ -6,7 +6,7 @@ import json
 
 def register(sub, bench) -> None:
     from sd.agent.config import CHOICES, SIZES
-    from sd.cli import methods_help, tasks_help
+    from sd.catalogue import methods_help, tasks_help
 
     p = sub.add_parser("train", help="train one agent (DreamerV3 base; any method of configs/methods.yaml)")
     add_train_arguments(p, methods_help())
@@ -67,7 +67,7 @@ def register(sub, bench) -> None:
 def add_train_arguments(p, method_help: str) -> None:
     """The flags of `sd train`, shared by the baselines built on this agent."""
     from sd.agent.config import CHOICES, SIZES, RunConfig
-    from sd.cli import tasks_help
+    from sd.catalogue import tasks_help
 
     run = RunConfig()   # the defaults a flag left out keeps
     sizes = " | ".join(f"{s} (paper)" if s == "s" else s for s in SIZES)

@@ -2,9 +2,8 @@
 replay, envs, logs, counters and clocks, built fresh or restored from the run's checkpoint,
 and what the loop does at its checkpoints in time (evaluate, log, save, start an episode).
 
-Run folder (the pipeline's contract): config.yaml, provenance.json, metrics.jsonl,
-eval.jsonl (+ .csv copies at the end), tb/, qual/, ckpt/ (latest.pt, replay/ chunks,
-final.pt), and `done` (JSON summary) written last.
+What it writes is the run folder's contract (sd.agent.rundir: the names, and the checks
+that let a folder be resumed, extended or reused); `done` (the JSON summary) comes last.
 
 Exact resume: checkpoints are taken only at episode ends (after any evaluation due
 there) and hold models, optimisers, replay counters + partial chunk, all RNG states, the
@@ -27,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from sd.agent.agent import Agent, to_torch
 from sd.agent.checkpoint import CKPT_VERSION, global_rng_state, load_checkpoint, set_global_rng_state
@@ -37,7 +35,7 @@ from sd.agent.driver import Driver, episode_seed, evaluate, make_env
 from sd.agent.progress import EvalProgress, training_bar
 from sd.agent.replay import Replay
 from sd.agent.runlog import Averager, RunLog, provenance
-from sd.atomic import atomic_write, atomic_write_text
+from sd.atomic import atomic_write
 from sd.errors import UserError, unknown
 from sd.methods import MethodSpec, load_method
 from sd.runtime import slow_bf16_warning
@@ -212,7 +210,7 @@ class Run:
         self.keys = None                               # replay keys, from the first observation
         self._write_config_and_provenance(resumed=ckpt is not None)
         self.log = RunLog(out, ckpt["log_offsets"] if ckpt else None, purge_step=c.step if ckpt else None)
-        _drop_qualitative(out / rundir.QUAL_DIR, after=c.step if ckpt else -1)   # as the logs are cut
+        rundir.drop_qualitative(out, after=c.step if ckpt else -1)   # as the logs are cut
         self.start_time = time.time()
         self.interval = {"time": time.time(), "step": c.step, "updates": c.updates}
         if ckpt is not None:   # said in train.log, so a retried or preempted job shows where it went on
@@ -277,21 +275,16 @@ class Run:
     def after_evaluation(self) -> None:
         """A qualitative PNG (the paper's rows) from the latest replay."""
         if len(self.replay) >= 2:
-            dump_qualitative(self.agent, self.replay, self.out / rundir.QUAL_DIR / f"step{self.counters.step:08d}.png",
+            dump_qualitative(self.agent, self.replay, rundir.qualitative_png(self.out, self.counters.step),
                              self.counters.step)
 
     # --- the run folder -------------------------------------------------------------------
     def _write_config_and_provenance(self, resumed: bool) -> None:
         cfg = self.cfg
-        resolved = {**to_dict(cfg), "method_spec": self.spec.to_dict(), "env": self.driver.env.spec_info,
-                    "derived": self.derived()}
-        atomic_write_text(self.out / rundir.CONFIG, yaml.safe_dump(resolved, sort_keys=False))
-        prov = provenance(cfg.device, self.threads)
-        path = self.out / rundir.PROVENANCE
-        if resumed and path.exists():
-            first = json.loads(path.read_text())
-            prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "from_step": self.counters.step}]}
-        atomic_write_text(path, json.dumps(prov, indent=1))
+        rundir.write_config(self.out, {**to_dict(cfg), "method_spec": self.spec.to_dict(),
+                                       "env": self.driver.env.spec_info, "derived": self.derived()})
+        rundir.record_provenance(self.out, provenance(cfg.device, self.threads),
+                                 resumed_from=self.counters.step if resumed else None)
 
     # --- what the loop calls ------------------------------------------------------------
     def start_episode(self) -> Episode:
@@ -395,12 +388,3 @@ class Run:
         self.driver.env.close()
         for d in self.eval_drivers:
             d.env.close()
-
-
-def _drop_qualitative(folder: Path, after: int) -> None:
-    """Remove the qualitative PNGs of evaluations after env step `after` (all of them for a
-    fresh run): a folder started over, or resumed from an earlier checkpoint, shows only
-    pictures of the run it holds."""
-    for png in folder.glob("step*.png"):
-        if png.stem[4:].isdigit() and int(png.stem[4:]) > after:
-            png.unlink()

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import yaml
 
+from sd.atomic import atomic_write_text
 from sd.agent.config import RESUMABLE_CHANGES, config_differences, flatten, to_dict
 from sd.errors import UserError
 
@@ -116,3 +117,32 @@ def check_reusable(out: Path, cfg) -> None:
     if shown:
         raise UserError(f"{out} holds a finished run of another config ({shown}); "
                         f"use another --out or delete {out} to run it again")
+
+
+def write_config(out: Path, resolved: dict) -> None:
+    """config.yaml: the resolved config (the RunConfig as a dict, plus RESOLVED_KEYS)."""
+    atomic_write_text(Path(out) / CONFIG, yaml.safe_dump(resolved, sort_keys=False))
+
+
+def record_provenance(out: Path, prov: dict, resumed_from: int | None = None) -> None:
+    """provenance.json: the first attempt's facts, and `resumes` with each later attempt's
+    own facts and the env step it resumed from (`resumed_from`; None: a fresh start)."""
+    path = Path(out) / PROVENANCE
+    if resumed_from is not None and path.exists():
+        first = json.loads(path.read_text())
+        prov = {**first, "resumes": first.get("resumes", []) + [{**prov, "from_step": resumed_from}]}
+    atomic_write_text(path, json.dumps(prov, indent=1))
+
+
+def qualitative_png(out: Path, step: int) -> Path:
+    """Where the qualitative picture of the evaluation at env step `step` goes."""
+    return Path(out) / QUAL_DIR / f"step{step:08d}.png"
+
+
+def drop_qualitative(out: Path, after: int) -> None:
+    """Remove the qualitative PNGs of evaluations after env step `after` (all of them for a
+    fresh run: after=-1): a folder started over, or resumed from an earlier checkpoint,
+    shows only pictures of the run it holds, as its logs are cut back to it."""
+    for png in (Path(out) / QUAL_DIR).glob("step*.png"):
+        if png.stem[4:].isdigit() and int(png.stem[4:]) > after:
+            png.unlink()

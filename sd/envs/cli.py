@@ -38,7 +38,7 @@ def _bench(args) -> int:
 
 
 def register(sub, bench) -> None:
-    from sd.cli import relevance_help, tasks_help
+    from sd.catalogue import relevance_help, tasks_help
     from sd.envs.distraction import COMPOSITORS
     from sd.envs.videos import SPLITS
 

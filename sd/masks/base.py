@@ -25,7 +25,7 @@ import numpy as np
 
 from sd.errors import UserError, unknown
 from sd.atomic import atomic_write_bytes, atomic_write_json  # noqa: F401 (re-exported)
-from sd.masks.specs import (_SPEC_FORMS, FITTED_KINDS, KINDS, MaskSpec,  # noqa: F401 (re-exported)
+from sd.masks.specs import (FITTED_KINDS, KINDS, MaskSpec,  # noqa: F401 (re-exported)
                             parse_spec)
 
 MODEL_FILE = "model.json"

@@ -47,7 +47,7 @@ def _bench(args) -> int:
 
 
 def register(sub, bench) -> None:
-    from sd.cli import mask_specs_help, relevance_help, tasks_help
+    from sd.catalogue import mask_specs_help, relevance_help, tasks_help
     from sd.masks.base import FITTED_KINDS
 
     masks = sub.add_parser("masks", help="foundation-model masks: examples, fit, eval")

@@ -10,7 +10,7 @@ from sd.errors import UserError
 
 KINDS = ("segformer", "persam", "corrupt")
 FITTED_KINDS = ("segformer", "persam")
-_SPEC_FORMS = ("segformer-N", "persam-1", "corrupt-drop0.3", "corrupt-erode1",
+SPEC_FORMS = ("segformer-N", "persam-1", "corrupt-drop0.3", "corrupt-erode1",
                "corrupt-dilate2", "corrupt-flicker0.2", "corrupt-drop0.2+erode1")
 
 
@@ -28,7 +28,7 @@ def parse_spec(text: str) -> MaskSpec:
     text = str(text).strip()
     kind, _, rest = text.partition("-")
     if kind not in KINDS:
-        raise UserError(f"unknown mask model {text!r}; valid forms: {', '.join(_SPEC_FORMS)}")
+        raise UserError(f"unknown mask model {text!r}; valid forms: {', '.join(SPEC_FORMS)}")
     if kind == "corrupt":
         return MaskSpec(text=text, kind=kind, corruptions=parse_corruptions(rest, text))
     if not re.fullmatch(r"[1-9][0-9]*", rest):
