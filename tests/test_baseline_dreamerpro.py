@@ -21,12 +21,12 @@ from sd.agent.agent import Agent, to_torch
 from sd.agent.config import make_config
 from sd.agent.run import KILL_AT_STEP_ENV
 from sd.errors import UserError
+from sd.runtime import load_sibling
 from sd.methods import load_method
 from tests.helpers import TINY_RUN, rows
 
 FOLDER = Path(__file__).resolve().parent.parent / "baselines" / "dreamerpro"
-sys.path.insert(0, str(FOLDER))
-import dreamerpro as dp  # noqa: E402
+dp = load_sibling(FOLDER / "train.py", "dreamerpro")     # as train.py loads it: one module
 
 
 def load_script():

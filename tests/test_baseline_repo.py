@@ -3,7 +3,6 @@ dual-ascent multiplier, the balanced KL, the detached multiplier in the model lo
 autograd check that no image gradient reaches the encoder, the suite presets, a tiny model
 lowering its objective on a fixed dataset, and the script end to end through the real
 loop (run folder, one-line errors, kill -9 resume, refusal of another config)."""
-import importlib.util
 import json
 import math
 import os
@@ -22,22 +21,14 @@ from sd.agent.config import make_config
 from sd.agent.maths import categorical_kl, unimix_logits
 from sd.agent.run import KILL_AT_STEP_ENV
 from sd.errors import UserError
+from sd.runtime import load_sibling
 from tests.helpers import TINY_RUN, rows, square_dataset
 
 FOLDER = Path(__file__).resolve().parent.parent / "baselines" / "repo"
 
 
-def _load(name, path):
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module           # dataclasses look the module up by name
-        spec.loader.exec_module(module)
-    return sys.modules[name]
-
-
 # the name train.py loads it under, so both share one module object
-repo = _load("baselines_repo_method", FOLDER / "repo.py")
+repo = load_sibling(FOLDER / "train.py", "repo", "baselines_repo_method")
 
 
 def logits(*shape, scale=1.0, seed=0):

@@ -8,12 +8,13 @@ Every flag of `sd train` works the same; the hyperparameters are `dreamerpro.Hyp
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parents[1]))        # the suite (sd)
-sys.path.insert(0, str(HERE))                   # dreamerpro.py
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # the suite (sd)
 
-from dreamerpro import NAME, Hyper, build      # noqa: E402
 from sd.agent.baseline import main             # noqa: E402
+from sd.runtime import load_sibling            # noqa: E402
+
+_dreamerpro = load_sibling(__file__, "dreamerpro")   # this folder's dreamerpro.py
+NAME, Hyper, build = _dreamerpro.NAME, _dreamerpro.Hyper, _dreamerpro.build
 
 
 def run(argv=None) -> int:

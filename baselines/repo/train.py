@@ -11,11 +11,11 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))          # the suite's root (sd, analysis)
 
-from sd.runtime import load_file_module  # noqa: E402
+from sd.runtime import load_sibling  # noqa: E402
 
 # What sd.agent.core_baselines.load_core_baseline reads (`sd bench agent --method repo`, tests).
 # baselines/ is not a package: repo.py under a name no installed package has.
-_repo = load_file_module("baselines_repo_method", HERE / "repo.py")
+_repo = load_sibling(__file__, "repo", "baselines_repo_method")
 NAME, Hyper, build = _repo.NAME, _repo.Hyper, _repo.build
 
 if __name__ == "__main__":

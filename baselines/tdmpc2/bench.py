@@ -36,8 +36,9 @@ def bench(size: str, threads: int, envs: int, updates: int, actions: int, action
     import numpy as np
     import torch
 
-    sys.path.insert(0, str(HERE))
-    import tdmpc2 as T
+    from sd.runtime import load_sibling
+
+    T = load_sibling(__file__, "tdmpc2")              # this folder's tdmpc2.py
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)

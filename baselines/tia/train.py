@@ -12,11 +12,13 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # the repository (sd.*)
-sys.path.insert(0, str(Path(__file__).resolve().parent))       # this folder (tia.py)
 
 from sd.agent.baseline import baseline_spec, main  # noqa: E402
 from sd.errors import UserError  # noqa: E402
-from tia import TERMS, Hyper, TIAAgent, loss_scales  # noqa: E402
+from sd.runtime import load_sibling  # noqa: E402
+
+_tia = load_sibling(__file__, "tia")                  # this folder's tia.py
+TERMS, Hyper, TIAAgent, loss_scales = _tia.TERMS, _tia.Hyper, _tia.TIAAgent, _tia.loss_scales
 
 NAME = "tia"
 SUITES = ("dmc",)        # as in baseline.yaml
