@@ -85,6 +85,8 @@ experiments:
   # Measured (session 20, the AVX-512 EPYC): SD-approx@segformer-5 2.26 h per run at 80k
   # (8,140 s, 11 evaluations), two side by side on the two cores, this session's tests
   # beside them for ~40 min; SD-approx's mask model is 13% of its run (BENCHMARKS.md)
+  # Naive L2 (session 21, the same machine): 2.36 h per run (8,488-8,589 s) side by side,
+  # tests at nice 10 beside them for ~1.5 h
   ablation:
     description: >-
       the paper's own method and its ablations (issue 33): SD-approx (mask head, stop-gradient,
