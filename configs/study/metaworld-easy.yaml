@@ -10,9 +10,10 @@
 # paper calls a task easy when its Dreamer* learns it within 30k env steps; the study's
 # second task is the one of drawer-close / handle-press whose pilot learns at this budget
 # (RESULTS.md), coffee-button being the task where the paper finds SD's advantage largest
-# (small task-relevant objects). Per run on one core ~1.3-1.5 h (1,718 updates, 7 evaluations
-# of 10 x 500 env steps), projected from the update (1.72 s) and env (22-29 agent steps/s)
-# measured at these settings in session 21 (BENCHMARKS.md); the pilot measures a whole run.
+# (small task-relevant objects). Per run on one core ~1.1-1.2 h alone (1,718 updates, 7
+# evaluations of 10 x 500 env steps), projected from the update (1.72 s), collection (22-29
+# agent steps/s) and lockstep evaluation (73 env steps/s) measured at these settings in
+# session 21 (BENCHMARKS.md); the pilot measures a whole run.
 description: >-
   metaworld-easy profile: the paper's easy Meta-World tasks at its own 30k env steps (corner3,
   action repeat 2), size cpu (deter 256, 16x16 latents, CNN depth 8), batch 16 x 32, train
