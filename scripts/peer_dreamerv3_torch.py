@@ -95,7 +95,6 @@ if str(ROOT) not in sys.path:
 
 from analysis.peer_logs import eval_rows as convert, metrics_rows  # noqa: E402,F401  (light: no torch)
 from sd.agent import rundir  # noqa: E402
-from sd.agent.rundir import read_jsonl  # noqa: E402
 
 PEER = "NM512/dreamerv3-torch"
 LOGDIR = "peer_logdir"
@@ -240,7 +239,7 @@ def _refresh(out: Path, logdir: Path) -> list[dict]:
 
 def _last_step(logdir: Path) -> int | None:
     try:
-        rows = read_jsonl(logdir / "metrics.jsonl", live=True)
+        rows = rundir.read_jsonl(logdir / "metrics.jsonl", live=True)
     except (OSError, ValueError):
         return None
     return int(rows[-1]["step"]) if rows and "step" in rows[-1] else None

@@ -35,7 +35,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from analysis.peer_logs import PEER_KEYS, metrics_rows  # noqa: E402
 from sd.atomic import atomic_save_figure  # noqa: E402
 from sd.agent import rundir  # noqa: E402
-from sd.agent.rundir import read_jsonl  # noqa: E402
 from sd.errors import UserError  # noqa: E402
 
 REAL = ("train/return", "train/length")
@@ -54,7 +53,7 @@ PEER_METRICS = Path("peer_logdir") / "metrics.jsonl"
 
 def _read(path: Path) -> list[dict]:
     try:
-        return read_jsonl(path, live=True)      # a half-written last line is left out
+        return rundir.read_jsonl(path, live=True)      # a half-written last line is left out
     except ValueError as exc:
         raise UserError(str(exc)) from None
 

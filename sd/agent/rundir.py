@@ -20,8 +20,8 @@ from pathlib import Path
 
 import yaml
 
-from sd.atomic import atomic_write_text
 from sd.agent.config import RESUMABLE_CHANGES, config_differences, flatten, to_dict
+from sd.atomic import atomic_write_text
 from sd.errors import UserError
 
 RUN_YAML = "run.yaml"
