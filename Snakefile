@@ -14,6 +14,7 @@
 # baselines/<name>/rules.smk (see baselines/README.md).
 import os
 import sys
+from pathlib import Path
 
 from snakemake.utils import min_version
 
@@ -25,7 +26,8 @@ from sd.errors import UserError
 min_version("9.0")
 
 try:
-    study = load_study(config)
+    # this workflow's own baselines/ (a copy of it reads its copy's folders)
+    study = load_study(config, baselines_dir=Path(workflow.basedir) / "baselines")
 except UserError as exc:
     # One line, no traceback: the message names the bad value and the valid ones.
     sys.exit(f"study config error: {exc}")

@@ -14,8 +14,6 @@ _BASE = {
     "as-input": "As Input",
     "naive-l2": "Naive L2",
     "no-sg": "No SG",
-    "random": "Random",
-    "dreamerv3-torch": "DreamerV3 (dreamerv3-torch)",
 }
 _BASE_TEX = {
     "dreamer": "Dreamer",
@@ -25,8 +23,6 @@ _BASE_TEX = {
     "as-input": "As Input",
     "naive-l2": r"Naive $L_2$",
     "no-sg": "No SG",
-    "random": "Random",
-    "dreamerv3-torch": "DreamerV3 (dreamerv3-torch)",
 }
 _MODEL = {"persam": "PerSAM", "segformer": "SegFormer"}
 # Mask models that, without pretrained weights, are offline substitutes (sd masks fit
@@ -75,12 +71,15 @@ def _spec_parts(spec: str) -> tuple[str, str | None]:
 
 
 def _baseline_label(method: str, key: str) -> str | None:
-    """The label a baseline folder's baseline.yaml gives its method (analysis.baselines)."""
-    from analysis.baselines import all_baseline_labels
-    entry = all_baseline_labels().get(method)
+    """The label a baseline folder's baseline.yaml gives its method (sd.baselines), None for
+    a method no folder provides."""
+    from sd.baselines import baseline_method
+    entry = baseline_method(method)
     if entry is None:
         return None
-    return entry[key] if entry.get(key) else (tex_escape(entry["label"]) if key == "tex" else entry["label"])
+    if key == "tex":
+        return entry.tex or tex_escape(entry.label)
+    return entry.label
 
 
 def method_label(method: str, pretrained=()) -> str:

@@ -22,7 +22,7 @@ import yaml
 
 from analysis import paths
 from sd.agent import rundir
-from analysis.baselines import BASELINES_DIR, META_FILE, baseline_methods
+from sd.baselines import BASELINES_DIR, META_FILE, baseline_names, method_owners
 from sd.errors import UserError, unknown
 from sd.masks.base import FITTED_KINDS, MaskSpec, parse_spec
 
@@ -81,6 +81,7 @@ class Study:
     profile: str
     config: dict                      # validated, with schema defaults filled in
     runs: dict                        # (task, method, seed) -> StudyRun, in config order
+    baselines_dir: Path = BASELINES_DIR   # where its `baselines:` folders are (sd.baselines)
 
     @property
     def results(self) -> str:
@@ -102,6 +103,15 @@ class Study:
     @property
     def baselines(self) -> list[str]:
         return self.config["baselines"]
+
+    def baseline_methods(self) -> dict:
+        """Method name -> sd.baselines.Baseline, over the folders the study enables."""
+        return method_owners(self.baselines, self.baselines_dir)
+
+    def idle_baseline_methods(self) -> dict:
+        """Method name -> Baseline, over the folders it does not enable."""
+        return {m: b for m, b in method_owners(None, self.baselines_dir).items()
+                if b.name not in self.baselines}
 
     def select(self, experiments, methods=None, tasks=None) -> list[StudyRun]:
         """Runs of `experiments`, optionally only `methods` / `tasks`, in config order."""
@@ -164,11 +174,6 @@ def profile_names() -> list[str]:
     return sorted(p.stem for p in PROFILES_DIR.glob("*.yaml"))
 
 
-def baseline_names(baselines_dir: Path = BASELINES_DIR) -> list[str]:
-    """Folders under baselines/ that hold a rules.smk."""
-    return sorted(p.parent.name for p in Path(baselines_dir).glob("*/rules.smk"))
-
-
 def known_tasks() -> list[str]:
     # The task table alone (YAML), not the simulators: the Snakefile stays quick to parse.
     from sd.envs.tasks import task_names
@@ -193,7 +198,8 @@ def load_study(config: dict, *, tasks=None, baselines_dir: Path = BASELINES_DIR)
     validate_schema(study, where)
     tasks = sorted(tasks) if tasks is not None else known_tasks()
     _check_names(study, tasks, where, baselines_dir)
-    return Study(profile=profile, config=study, runs=_expand_runs(study, where, baselines_dir))
+    return Study(profile=profile, config=study, runs=_expand_runs(study, where, baselines_dir),
+                 baselines_dir=Path(baselines_dir))
 
 
 def validate_schema(study: dict, where: str) -> None:
@@ -256,7 +262,7 @@ def _check_names(study: dict, tasks, where: str, baselines_dir: Path) -> None:
             raise UserError(f"{where}: at baselines: unknown baseline {name!r}; valid "
                             f"(folders under baselines/ with a rules.smk): {', '.join(available) or 'none'}")
     methods = _method_names()
-    provided = baseline_methods(study["baselines"], baselines_dir)
+    provided = method_owners(study["baselines"], baselines_dir)
     for name, info in provided.items():
         if name in methods:
             raise UserError(f"{where}: baseline {info.name!r} has the name of a method in configs/methods.yaml")
@@ -314,7 +320,7 @@ def method_mask_spec(method: str, baselines=(), baselines_dir: Path = BASELINES_
         return None
     base, _ = split_method(method)
     if base not in _method_names():
-        folder = baseline_methods(baseline_names(baselines_dir), baselines_dir).get(method)
+        folder = method_owners(None, baselines_dir).get(method)
         if folder is not None:             # a baseline's method, its folder not enabled
             raise UserError(f"method {method!r} is the baseline baselines/{folder.name}/: "
                             f"add {folder.name} to the study's `baselines:` list")
@@ -331,7 +337,7 @@ def method_mask_spec(method: str, baselines=(), baselines_dir: Path = BASELINES_
 def _expand_runs(study: dict, where: str, baselines_dir: Path = BASELINES_DIR) -> dict:
     runs: dict = {}
     mask_seed = study["masks"]["seed"]
-    provided = baseline_methods(study["baselines"], baselines_dir)
+    provided = method_owners(study["baselines"], baselines_dir)
     for exp_name, exp in study["experiments"].items():
         settings = {**study["run"], **exp.get("run", {})}
         for task in exp["tasks"]:

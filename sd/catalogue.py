@@ -60,13 +60,12 @@ def method_entries() -> list[tuple[str, str]]:
             desc += (f" [takes @MODEL, default {default}]" if default else " [needs @MODEL]")
             name += "[@MODEL]" if default else "@MODEL"
         rows.append((name, desc))
-    from analysis.baselines import baseline_info
-    from analysis.study import BASELINES_DIR, baseline_names
-    for folder in baseline_names():
-        for name, entry in baseline_info(folder).methods.items():
-            label = f"{entry['label']}: " if entry["label"] != name else ""
-            rows.append((name, f"{label}baseline {BASELINES_DIR.name}/{folder}/, for a study that "
-                               f"lists {folder} under `baselines:`; not a `sd train` method"))
+    from sd.baselines import BASELINES_DIR, load_baselines
+    for folder in load_baselines().values():
+        for name, entry in folder.methods.items():
+            label = f"{entry.label}: " if entry.label != name else ""
+            rows.append((name, f"{label}baseline {BASELINES_DIR.name}/{folder.name}/, for a study that "
+                               f"lists {folder.name} under `baselines:`; not a `sd train` method"))
     return rows
 
 

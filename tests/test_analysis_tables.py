@@ -107,19 +107,6 @@ def test_offline_segformer_is_labelled_as_such_unless_pretrained():
     assert labels.offline_note(["sd-approx@segformer-5"], ("segformer",)) is None
 
 
-def test_a_baseline_folder_names_its_methods_labels_and_suites(tmp_path):
-    from analysis.baselines import baseline_info, baseline_methods
-    (tmp_path / "mybl").mkdir()
-    (tmp_path / "mybl" / "baseline.yaml").write_text(
-        "suites: [dmc]\nmethods:\n  mybl: {label: My BL (V3 backbone)}\n  mybl-star: {label: My BL*}\n")
-    info = baseline_info("mybl", str(tmp_path))
-    assert set(baseline_methods(["mybl"], tmp_path)) == {"mybl", "mybl-star"}
-    assert info.supports("dmc/cheetah-run") and not info.supports("mw/drawer-open")
-    assert info.methods["mybl"]["label"] == "My BL (V3 backbone)"
-    (tmp_path / "plain").mkdir()                      # no baseline.yaml: one method, its name
-    assert baseline_methods(["plain"], tmp_path)["plain"].suites is None
-
-
 def table_job(tmp_path, spec: dict, methods, runs=None, tasks=TASKS, budget="b"):
     """make_table's params for the hand-made runs (or `runs`) and its four output paths."""
     params = {"runs": discover_runs(DATA_RUNS) if runs is None else runs, "spec": spec,

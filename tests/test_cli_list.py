@@ -7,7 +7,7 @@ import sys
 import pytest
 import yaml
 
-from analysis.study import DEFAULT_PROFILE, PROFILES_DIR, baseline_names, profile_names
+from analysis.study import DEFAULT_PROFILE, PROFILES_DIR, profile_names
 from sd import catalogue, cli
 from sd.envs import TASKS
 from sd.envs.tasks import load_tasks
@@ -63,8 +63,8 @@ def test_list_methods_marks_the_methods_that_take_a_mask_model(capsys):
         if spec.mask_source == "model":
             assert f"takes @MODEL, default {spec.mask_model}" in listed[key]
     assert "dreamer[@MODEL]" not in listed and "sd-approx[@MODEL]" in listed
-    from analysis.baselines import baseline_methods
-    provided = baseline_methods(baseline_names())              # every folder's methods (-star too)
+    from sd.baselines import method_owners
+    provided = method_owners()                                  # every folder's methods (-star too)
     assert {"tia-star", "repo", "random"} <= set(provided)
     for method, info in provided.items():                       # study-only methods, said so
         assert f"lists {info.name} under `baselines:`; not a `sd train` method" in listed[method]

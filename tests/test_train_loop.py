@@ -289,11 +289,19 @@ def test_bench_agent_times_a_baseline_on_the_core(tmp_path, capsys):
 
 
 def test_core_baselines_expose_name_hyper_and_build():
-    """Every baseline on the DreamerV3 core defines NAME, Hyper and build at the module level
-    of its train.py (what the bench and sd.agent.baseline read); TD-MPC2 does not."""
-    from sd.agent.core_baselines import core_baseline_names, load_core_baseline
-    assert {"dreamerpro", "repo", "tia"} <= set(core_baseline_names()) and "tdmpc2" not in core_baseline_names()
-    for name in core_baseline_names():
+    """A folder says `core: true` in its baseline.yaml exactly when its train.py defines NAME,
+    Hyper and build at module level (what the bench and sd.agent.baseline read); TD-MPC2
+    (its own agent) and the folders without a train.py do not."""
+    from sd.agent.core_baselines import load_core_baseline
+    from sd.baselines import BASELINES_DIR, core_names, load_baselines
+    from sd.runtime import load_file_module
+    assert set(core_names()) == {"dreamerpro", "repo", "tia"}
+    for folder in load_baselines().values():
+        train = BASELINES_DIR / folder.name / "train.py"
+        module = load_file_module(f"test_core_{folder.name.replace('-', '_')}", train) if train.is_file() else None
+        has_three = module is not None and all(hasattr(module, a) for a in ("NAME", "Hyper", "build"))
+        assert has_three == folder.core, folder.name
+    for name in core_names():
         got_name, hyper_cls, build = load_core_baseline(name)
         assert got_name == name and callable(build) and hyper_cls() is not None
 
@@ -301,6 +309,7 @@ def test_core_baselines_expose_name_hyper_and_build():
 @pytest.mark.parametrize("method,message", [
     ("nope", "unknown method 'nope'; valid: as-input, dreamer"),
     ("tdmpc2", "'tdmpc2' is not on the DreamerV3 core (time it with baselines/tdmpc2/bench.py)"),
+    ("random", "baseline 'random' is not on the DreamerV3 core; core baselines: dreamerpro, repo, tia"),
     ("tia", None),
 ])
 def test_bench_agent_method_errors_are_one_line(method, message, capsys):

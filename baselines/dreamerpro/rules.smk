@@ -12,7 +12,7 @@ rule baseline_dreamerpro:
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:
-        method="dreamerpro|dreamerpro-star",
+        method=baseline_method_regex("dreamerpro"),  # its baseline.yaml's methods
     params:
         run_yaml=lambda wc: run_yaml_text(wc, wc.method),
         out=lambda wc, output: os.path.dirname(output.done),

@@ -5,17 +5,8 @@
 #
 # The contract of a baseline rule (baselines/README.md): write
 # results/runs/{task}/<name>/seed{seed}/ with eval.jsonl (and optionally metrics.jsonl,
-# config.yaml, provenance.json) and, last and atomically, `done`.
-
-
-def random_baseline_args(wildcards):
-    s = run_settings(wildcards, "random")  # the run's budget from the study (steps, eval cadence, ...)
-    limit = (s.get("set") or {}).get("episode_limit", 0)
-    return (f"--steps {s['steps']} --eval-every {s['eval_every']} "
-            f"--eval-episodes {s['eval_episodes']} --render-quality {s['render_quality']} "
-            f"--episode-limit {limit} {videos_option()}").rstrip()
-
-
+# config.yaml, provenance.json) and, last and atomically, `done`. evaluate.py does so
+# through sd.agent.policy_baseline, the shared evaluation of a policy-only baseline.
 RANDOM_EVALUATE = baseline_file("random", "evaluate.py")
 
 
@@ -26,7 +17,7 @@ rule baseline_random:
         RESULTS + "/logs/train/{task}/random/seed{seed}.log",
     params:
         task=lambda wc: paths.task_from_slug(wc.task),
-        args=random_baseline_args,
+        args=lambda wc: policy_baseline_args(wc, "random"),   # the study's budget (common.smk)
         out=lambda wc, output: os.path.dirname(output.done),
     threads: 1
     shell:

@@ -1,5 +1,6 @@
-# RePo on the suite's DreamerV3 core (analysis/baselines.py reads this file).
+# RePo on the suite's DreamerV3 core (sd/baselines.py reads this file).
 # Meta-World runs use the RePo ManiSkill2 hyperparameters, as the SD paper did (README.md).
+core: true                 # train.py: NAME, Hyper, build on the DreamerV3 core
 suites: [dmc, metaworld]
 methods:
   repo:

@@ -13,7 +13,7 @@ rule baseline_repo:
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:
-        method="repo|repo-star",
+        method=baseline_method_regex("repo"),  # its baseline.yaml's methods
     params:
         run_yaml=lambda wc: run_yaml_text(wc, wc.method),   # a changed budget reruns the rule
         out=lambda wc, output: os.path.dirname(output.done),

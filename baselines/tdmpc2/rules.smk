@@ -11,7 +11,7 @@ rule baseline_tdmpc2:
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:
-        method="tdmpc2|tdmpc2-star",
+        method=baseline_method_regex("tdmpc2"),  # its baseline.yaml's methods
     params:
         run_yaml=lambda wc: run_yaml_text(wc, wc.method),
         out=lambda wc, output: os.path.dirname(output.done),

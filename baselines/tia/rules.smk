@@ -8,7 +8,7 @@ rule baseline_tia:
     log:
         RESULTS + "/logs/train/{task}/{method}/seed{seed}.log",
     wildcard_constraints:
-        method="tia|tia-star",
+        method=baseline_method_regex("tia"),  # its baseline.yaml's methods
     params:
         run_yaml=lambda wc: run_yaml_text(wc, wc.method),
         out=lambda wc, output: os.path.dirname(output.done),

@@ -21,15 +21,17 @@ _tia = load_sibling(__file__, "tia")                  # this folder's tia.py
 TERMS, Hyper, TIAAgent, loss_scales = _tia.TERMS, _tia.Hyper, _tia.TIAAgent, _tia.loss_scales
 
 NAME = "tia"
-SUITES = ("dmc",)        # as in baseline.yaml
 
 
 def check_task(task: str) -> None:
-    """TIA is DMC only: a Meta-World (or any non-DMC) task is a one-line error."""
-    suite = task.partition("/")[0]
-    if suite not in SUITES:
+    """TIA is DMC only (`suites:` of baseline.yaml): a Meta-World (or any non-DMC) task is a
+    one-line error."""
+    from sd.baselines import load_baseline
+
+    folder = load_baseline(NAME, Path(__file__).resolve().parents[1])
+    if not folder.supports(task):
         import sd.envs
-        valid = [t for t in sd.envs.TASKS if t.partition("/")[0] in SUITES]
+        valid = [t for t in sd.envs.TASKS if folder.supports(t)]
         raise UserError(f"tia does not run on task {task!r} (the SD paper leaves TIA out of "
                         f"Meta-World); valid: {', '.join(valid)}")
 

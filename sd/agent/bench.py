@@ -108,21 +108,21 @@ def method_agent(method: str, cfg):
     baseline on the DreamerV3 core (baselines/<name>/train.py: dreamerpro, repo, tia, and
     their -star variants) with its own spec and agent, its hyperparameters at their
     defaults plus `cfg.baseline`. Any other name is a one-line error naming both kinds."""
+    from sd import baselines
     from sd.agent.agent import Agent
-    from sd.agent.core_baselines import (BASELINES_DIR, build_core_baseline, core_baseline_names,
-                                         load_core_baseline)
+    from sd.agent.core_baselines import build_core_baseline, load_core_baseline
     from sd.errors import UserError
-    from sd.methods import load_method, twin_base
+    from sd.methods import load_method
 
-    base = twin_base(method) or method
-    if not (BASELINES_DIR / base / "train.py").is_file():
+    owner = baselines.method_owners().get(method)
+    if owner is None:
         try:
             return load_method(method), Agent
         except UserError as exc:
-            core = ", ".join(f"{n}[-star]" for n in core_baseline_names())
+            core = ", ".join(f"{n}[-star]" for n in baselines.core_names())
             raise UserError(f"{exc}; or a baseline on the DreamerV3 core: {core}") from None
     cfg.method = method
-    return build_core_baseline(*load_core_baseline(base), cfg)
+    return build_core_baseline(*load_core_baseline(owner.name), cfg)
 
 
 def _materialise(desc, device):

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import typing
-from pathlib import Path
 
 from sd.agent.config import coerce_scalar
 from sd.errors import UserError, unknown
@@ -46,38 +45,25 @@ def build_core_baseline(name: str, hyper_cls, build, cfg):
     return build(cfg, hyper)
 
 
-BASELINES_DIR = Path(__file__).resolve().parents[2] / "baselines"
+def load_core_baseline(name: str, baselines_dir=None):
+    """(NAME, Hyper, build) of baselines/<name>/train.py, a baseline on this DreamerV3 core
+    (`core: true` in its baseline.yaml, sd.baselines), which defines the three at module
+    level. Any other name is a one-line error naming the core baselines (and, for a
+    baseline with its own agent and a bench.py, where to time it instead)."""
+    from sd import baselines
 
-
-def _train_module(folder: Path):
-    """A baseline folder's train.py as a module of its own name (baselines/ is no package;
-    importing it runs no training: that is under its `__main__`)."""
-    from sd.runtime import load_file_module
-
-    return load_file_module(f"baselines_{folder.name.replace('-', '_')}_train", folder / "train.py")
-
-
-def _is_core(module) -> bool:
-    return all(hasattr(module, attr) for attr in ("NAME", "Hyper", "build"))
-
-
-def core_baseline_names(baselines_dir: Path = BASELINES_DIR) -> list[str]:
-    """Baseline folders on this DreamerV3 core: a train.py defining NAME, Hyper and build."""
-    return sorted(f.parent.name for f in Path(baselines_dir).glob("*/train.py")
-                  if _is_core(_train_module(f.parent)))
-
-
-def load_core_baseline(name: str, baselines_dir: Path = BASELINES_DIR):
-    """(NAME, Hyper, build) of baselines/<name>/train.py, a baseline on this DreamerV3
-    core, which defines the three at module level. A folder without them (TD-MPC2: its own
-    agent, and its own bench.py) or without a train.py is a one-line error."""
-    folder = Path(baselines_dir) / name
-    module = _train_module(folder) if (folder / "train.py").is_file() else None
-    if module is None or not _is_core(module):
-        core = ", ".join(core_baseline_names(baselines_dir))
-        if module is not None:
-            own = f" (time it with baselines/{name}/bench.py)" if (folder / "bench.py").is_file() else ""
-            raise UserError(f"baseline {name!r} is not on the DreamerV3 core{own}; "
-                            f"core baselines: {core}")
-        raise UserError(f"unknown baseline on the DreamerV3 core {name!r}; valid: {core}")
+    where = baselines_dir or baselines.BASELINES_DIR
+    core = baselines.core_names(where)
+    if name not in baselines.baseline_names(where):
+        raise UserError(f"unknown baseline on the DreamerV3 core {name!r}; valid: {', '.join(core)}")
+    baseline = baselines.load_baseline(name, where)
+    if not baseline.core:
+        own = f" (time it with baselines/{name}/bench.py)" if (baseline.folder / "bench.py").is_file() else ""
+        raise UserError(f"baseline {name!r} is not on the DreamerV3 core{own}; "
+                        f"core baselines: {', '.join(core)}")
+    module = baselines.load_train_module(baseline)
+    missing = [a for a in ("NAME", "Hyper", "build") if not hasattr(module, a)]
+    if missing:
+        raise UserError(f"{baseline.folder / baselines.TRAIN_FILE} defines no {', '.join(missing)}, "
+                        f"which a baseline with `core: true` must (baselines/README.md)")
     return module.NAME, module.Hyper, module.build

@@ -29,9 +29,11 @@ def stop_with(message: str):
 
 def check_baseline_rule(name: str) -> None:
     """baselines/NAME/rules.smk must define `rule baseline_NAME` (a `-` of the folder's name
-    is `_` in the rule's) whose output is the run folder's done,
-    RESULTS/runs/{task}/<method>/seed{seed}/done (baselines/README.md)."""
-    where, rule_name = f"baselines/{name}/rules.smk", "baseline_" + name.replace("-", "_")
+    is `_` in the rule's: sd.baselines.Baseline.rule_name) whose output is the run folder's
+    done, RESULTS/runs/{task}/<method>/seed{seed}/done (baselines/README.md)."""
+    from sd.baselines import load_baseline
+
+    where, rule_name = f"baselines/{name}/rules.smk", load_baseline(name, study.baselines_dir).rule_name
     if not workflow.is_rule(rule_name):
         sys.exit(f"error: {where} defines no rule {rule_name}; a baseline folder's rules.smk "
                  f"must (baselines/README.md)")
@@ -43,6 +45,14 @@ def check_baseline_rule(name: str) -> None:
         sys.exit(f"error: rule {rule_name} in {where} must output "
                  f"{expected}<method>/seed{{seed}}/{rundir.DONE}; it outputs "
                  f"{', '.join(outputs) or 'nothing'}")
+
+
+def baseline_method_regex(name: str) -> str:
+    """The `{method}` wildcard constraint of baselines/NAME's rule: the method names its
+    baseline.yaml lists (e.g. `dreamerpro|dreamerpro-star`)."""
+    from sd.baselines import load_baseline
+
+    return load_baseline(name, study.baselines_dir).method_regex
 
 
 def study_run(wildcards, method=None):
@@ -61,6 +71,16 @@ def run_settings(wildcards, method=None) -> dict:
     """Settings of a run (steps, eval_every, eval_episodes, size, render_quality, set, ...);
     baseline rules call run_settings(wildcards, "<name>")."""
     return dict(study_run(wildcards, method).settings)
+
+
+def policy_baseline_args(wildcards, name) -> str:
+    """The flags of a policy-only baseline's script (sd.agent.policy_baseline) for the run of
+    baselines/NAME: the study's budget and evaluation protocol, its episode limit, videos."""
+    s = run_settings(wildcards, name)
+    limit = (s.get("set") or {}).get("episode_limit", 0)
+    return (f"--steps {s['steps']} --eval-every {s['eval_every']} "
+            f"--eval-episodes {s['eval_episodes']} --render-quality {s['render_quality']} "
+            f"--episode-limit {limit} {videos_option()}").rstrip()
 
 
 def baseline_file(name, filename) -> str:
@@ -90,11 +110,12 @@ def run_config(run) -> dict:
 
 def trains_distracted(method: str) -> bool:
     """Whether a run of `method` trains on the distracted env: a core method by its row of
-    configs/methods.yaml (METHOD@SPEC by its METHOD); a baseline unless it is NAME-star."""
+    configs/methods.yaml (METHOD@SPEC by its METHOD), a baseline's by its folder's
+    baseline.yaml (sd.baselines.BaselineMethod.distracted)."""
     from sd.methods import load_method, split_method
     if split_method(method)[0] in method_names():
         return load_method(method).distracted
-    return not method.endswith("-star")
+    return study.baseline_methods()[method].methods[method].distracted
 
 
 def videos_flag() -> str:

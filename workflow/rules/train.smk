@@ -38,15 +38,7 @@ rule train:
 # A run of a baseline whose folder this study does not enable (`baselines:`): that folder's
 # rules are not loaded, so Snakemake alone would say only "No rule to produce". Its method
 # names are literal here, so the rule competes with no other.
-def _idle_baselines() -> dict:
-    from analysis.baselines import baseline_methods
-    from analysis.study import baseline_names
-
-    every = baseline_methods(baseline_names())
-    return {m: info.name for m, info in every.items() if info.name not in study.baselines}
-
-
-_IDLE_BASELINES = _idle_baselines()
+_IDLE_BASELINES = {m: b.name for m, b in study.idle_baseline_methods().items()}
 
 if _IDLE_BASELINES:
 
