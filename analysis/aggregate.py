@@ -19,7 +19,7 @@ are redone); the last row of a step wins. A record with `steps` (the study's bud
 `eval_every` reads no row from `steps + eval_every` on: a folder copied from a longer
 study, or a finished run extended later, holds evaluations the study did not ask for, and
 "final" must mean final at the budget. The budget's own evaluation is kept even when it
-falls a little past `steps`: the peer's loop (scripts/peer_dreamerv3_torch.py) evaluates
+falls a little past `steps`: the peer's loop (baselines/dreamerv3-torch/driver.py) evaluates
 at prefill + k * eval_every and stops at the first evaluation at or past the budget.
 """
 from __future__ import annotations

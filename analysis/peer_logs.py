@@ -1,5 +1,5 @@
 """dreamerv3-torch's own logs -> this suite's run-folder files (eval.jsonl, metrics.jsonl
-under our metric names), for scripts/peer_dreamerv3_torch.py, which writes them into the
+under our metric names), for baselines/dreamerv3-torch/driver.py, which writes them into the
 peer's run folder as it trains, and scripts/plot_run_diagnostics.py, which reads older
 folders from the peer's log directly.
 

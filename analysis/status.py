@@ -41,7 +41,7 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     relative to): finished, to extend (a `done` below the study's budget: a raised budget
     resumes it), running, stopped, damaged (a log that does not parse) or not started."""
     folder = root / run.dir
-    steps = int(run.settings.get("steps") or 0)
+    steps = run.settings.steps
     metrics, evals = _rows(folder / rundir.METRICS), _rows(folder / rundir.EVALS)
     damaged = metrics is None or evals is None
     metrics, evals = metrics or [], evals or []

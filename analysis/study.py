@@ -21,6 +21,7 @@ from pathlib import Path
 import yaml
 
 from analysis import paths
+from analysis.settings import AnalysisSettings, FigureSettings, RunSettings, TableSettings
 from sd.agent import rundir
 from sd.baselines import BASELINES_DIR, META_FILE, baseline_names, method_owners
 from sd.errors import UserError, unknown
@@ -43,7 +44,7 @@ class StudyRun:
     task: str
     method: str
     seed: int
-    settings: dict = field(hash=False, compare=False)     # the `run` keys of the schema
+    settings: RunSettings = field(hash=False, compare=False)   # its budget
     experiments: tuple = field(default=(), hash=False, compare=False)
     baseline: bool = False
     mask: MaskSpec | None = None                           # the @SPEC, if any
@@ -73,7 +74,7 @@ class StudyRun:
         """Plain dict for Snakemake params / analysis scripts; `steps` and `eval_every`
         bound what the analysis reads of the run (analysis.aggregate: the study's budget)."""
         return {"task": self.task, "method": self.method, "seed": self.seed, "dir": self.dir,
-                "steps": self.settings.get("steps"), "eval_every": self.settings.get("eval_every")}
+                "steps": self.settings.steps, "eval_every": self.settings.eval_every}
 
 
 @dataclass
@@ -81,6 +82,9 @@ class Study:
     profile: str
     config: dict                      # validated, with schema defaults filled in
     runs: dict                        # (task, method, seed) -> StudyRun, in config order
+    tables: dict = field(default_factory=dict)     # name -> TableSettings, in config order
+    figures: dict = field(default_factory=dict)    # name -> FigureSettings, in config order
+    analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
     baselines_dir: Path = BASELINES_DIR   # where its `baselines:` folders are (sd.baselines)
 
     @property
@@ -91,14 +95,6 @@ class Study:
     @property
     def experiments(self) -> dict:
         return self.config["experiments"]
-
-    @property
-    def tables(self) -> dict:
-        return self.config["tables"]
-
-    @property
-    def figures(self) -> dict:
-        return self.config["figures"]
 
     @property
     def baselines(self) -> list[str]:
@@ -113,6 +109,10 @@ class Study:
         return {m: b for m, b in method_owners(None, self.baselines_dir).items()
                 if b.name not in self.baselines}
 
+    def run_settings(self, experiment: str) -> RunSettings:
+        """An experiment's budget: the study's `run:` with the experiment's own over it."""
+        return RunSettings.from_dict({**self.config["run"], **self.experiments[experiment].get("run", {})})
+
     def select(self, experiments, methods=None, tasks=None) -> list[StudyRun]:
         """Runs of `experiments`, optionally only `methods` / `tasks`, in config order."""
         wanted = set(experiments)
@@ -121,9 +121,18 @@ class Study:
                 and (methods is None or r.method in methods)
                 and (tasks is None or r.task in tasks)]
 
-    def output_runs(self, spec: dict) -> list[StudyRun]:
-        """The runs a table or figure spec needs."""
-        return self.select(spec["experiments"], spec.get("methods"), spec.get("tasks"))
+    def output_runs(self, spec: TableSettings | FigureSettings) -> list[StudyRun]:
+        """The runs a table or figure needs."""
+        return self.select(spec.experiments, spec.methods, spec.tasks)
+
+    def output_methods(self, spec: TableSettings | FigureSettings) -> list[str]:
+        """The methods a table or figure shows: its own list, else its experiments', in order."""
+        return list(spec.methods or dict.fromkeys(
+            m for e in spec.experiments for m in self.experiments[e]["methods"]))
+
+    def output_tasks(self, spec: TableSettings | FigureSettings) -> list[str]:
+        return list(spec.tasks or dict.fromkeys(
+            t for e in spec.experiments for t in self.experiments[e]["tasks"]))
 
     def mask_fits(self) -> list[tuple[str, str, int, int]]:
         """(task, model, n_examples, seed) of every fitted mask model a run needs."""
@@ -155,17 +164,16 @@ class Study:
         quiet = RESUMABLE_CHANGES | {"log_every", "progress"}
         lines = []
         for name in experiments:
-            exp = self.experiments[name]
-            s = {**self.config["run"], **exp.get("run", {})}
-            seeds = exp.get("seeds", self.config["seeds"])
-            extra = [f"prefill {s['prefill']:,}"] if s.get("prefill") is not None else []
-            extra += [f"{k}={v}" for k, v in (s.get("set") or {}).items() if k not in quiet]
+            s = self.run_settings(name)
+            seeds = self.experiments[name].get("seeds", self.config["seeds"])
+            extra = [f"prefill {s.prefill:,}"] if s.prefill is not None else []
+            extra += [f"{k}={v}" for k, v in s.overrides.items() if k not in quiet]
             if self.config.get("videos"):
                 extra.append(f"videos {self.config['videos']}")
             lines.append(
-                f"{name}: {s['steps']:,} env steps per run, model size {s['size']}, "
-                f"train ratio {s['train_ratio']:g}, eval every {s['eval_every']:,} steps x "
-                f"{s['eval_episodes']} episodes, render {s['render_quality']}, "
+                f"{name}: {s.steps:,} env steps per run, model size {s.size}, "
+                f"train ratio {s.train_ratio:g}, eval every {s.eval_every:,} steps x "
+                f"{s.eval_episodes} episodes, render {s.render_quality}, "
                 + "".join(f"{e}, " for e in extra) + f"seeds {', '.join(map(str, seeds))}")
         return lines
 
@@ -199,6 +207,9 @@ def load_study(config: dict, *, tasks=None, baselines_dir: Path = BASELINES_DIR)
     tasks = sorted(tasks) if tasks is not None else known_tasks()
     _check_names(study, tasks, where, baselines_dir)
     return Study(profile=profile, config=study, runs=_expand_runs(study, where, baselines_dir),
+                 tables={n: TableSettings.from_dict(n, t) for n, t in study["tables"].items()},
+                 figures={n: FigureSettings.from_dict(n, f) for n, f in study["figures"].items()},
+                 analysis=AnalysisSettings.from_dict(study["analysis"]),
                  baselines_dir=Path(baselines_dir))
 
 
@@ -339,7 +350,7 @@ def _expand_runs(study: dict, where: str, baselines_dir: Path = BASELINES_DIR) -
     mask_seed = study["masks"]["seed"]
     provided = method_owners(study["baselines"], baselines_dir)
     for exp_name, exp in study["experiments"].items():
-        settings = {**study["run"], **exp.get("run", {})}
+        settings = RunSettings.from_dict({**study["run"], **exp.get("run", {})})
         for task in exp["tasks"]:
             for method in exp["methods"]:
                 for seed in exp.get("seeds", study["seeds"]):
@@ -347,12 +358,10 @@ def _expand_runs(study: dict, where: str, baselines_dir: Path = BASELINES_DIR) -
                     if key in runs:
                         old = runs[key]
                         if old.settings != settings:
-                            diff = sorted(k for k in {*settings, *old.settings}
-                                          if settings.get(k) != old.settings.get(k))
                             raise UserError(
                                 f"{where}: run {task} {method} seed {seed} is in experiments "
                                 f"{old.experiments[0]} and {exp_name} with different settings "
-                                f"({', '.join(diff)}); give them the same budget")
+                                f"({', '.join(settings.changed(old.settings))}); give them the same budget")
                         runs[key] = StudyRun(**{**old.__dict__, "experiments": (*old.experiments, exp_name)})
                         continue
                     mask = method_mask_spec(method, provided, baselines_dir)

@@ -12,7 +12,7 @@ Panels, per run (one line each), over env steps:
      are divided by (actor/ret_scale: max(1, the 95th - 5th percentile of the returns));
   4. the KL (wm/kl) and the actor's entropy (actor/entropy).
 
-A dreamerv3-torch run written by scripts/peer_dreamerv3_torch.py (its FOLDER/peer_logdir/
+A dreamerv3-torch run written by baselines/dreamerv3-torch/driver.py (its FOLDER/peer_logdir/
 metrics.jsonl) is read with the peer's names mapped onto ours (analysis/peer_logs.py), so both
 implementations can be compared in one figure. The peer logs no largest replay reward;
 its value and lambda return are means over its imagined rollouts, as ours are; its
@@ -60,7 +60,7 @@ def _read(path: Path) -> list[dict]:
 
 def read_metrics(folder: Path) -> list[dict]:
     """metrics.jsonl rows of a run folder (ours, or the peer's under our names: written by
-    scripts/peer_dreamerv3_torch.py, or converted here from FOLDER/peer_logdir/ for a
+    baselines/dreamerv3-torch/driver.py, or converted here from FOLDER/peer_logdir/ for a
     folder it wrote before it did); a half-written last line is skipped, a folder without
     the file or without the agent's metrics is a UserError."""
     folder = Path(folder)

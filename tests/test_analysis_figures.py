@@ -265,9 +265,8 @@ def test_every_figure_of_every_profile_gives_its_methods_distinct_colours(profil
 
     study = load_study({"profile": profile})
     for name, spec in study.figures.items():
-        methods = spec.get("methods") or list(dict.fromkeys(
-            m for e in spec["experiments"] for m in study.experiments[e]["methods"]))
-        fig = figures.FigureSpec(kind=spec["kind"], title=name, methods=methods, tasks=["dmc/cheetah-run"])
+        methods = study.output_methods(spec)
+        fig = figures.FigureSpec(kind=spec.kind, title=name, methods=methods, tasks=["dmc/cheetah-run"])
         colours = list(figures._palette(fig).values())
         assert len(set(colours)) == len(colours) == len(set(map(fig.label, methods))), (profile, name)
 

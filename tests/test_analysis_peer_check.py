@@ -148,4 +148,4 @@ def test_config_errors_are_one_line():
     with pytest.raises(UserError, match="kind"):
         load_study(study(kind="peer"))
     table = load_study({"profile": "learn-check"}).tables["peer-check"]
-    assert table["kind"] == "peer-check" and table["methods"] == ["dreamer-star", "dreamerv3-torch"]
+    assert table.kind == "peer-check" and table.methods == ("dreamer-star", "dreamerv3-torch")

@@ -1,4 +1,4 @@
-"""scripts/peer_dreamerv3_torch.py without the peer checkout: its metrics.jsonl -> eval.jsonl
+"""baselines/dreamerv3-torch/driver.py without the peer checkout: its metrics.jsonl -> eval.jsonl
 converter on a hand-made log, and our config -> the peer's config keys."""
 from __future__ import annotations
 
@@ -14,11 +14,12 @@ import pytest
 from sd.agent.config import make_config
 
 ROOT = Path(__file__).resolve().parent.parent
+DRIVER = ROOT / "baselines" / "dreamerv3-torch" / "driver.py"
 DATA = Path(__file__).resolve().parent / "data" / "peer"
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("peer_dreamerv3_torch", ROOT / "scripts" / "peer_dreamerv3_torch.py")
+    spec = importlib.util.spec_from_file_location("dreamerv3_torch_driver", DRIVER)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -288,7 +289,7 @@ def _start_driver(repo, out, eval_step):
     import sys
 
     env = {**os.environ, "FAKE_EVAL_STEP": str(eval_step), "PYTHONDONTWRITEBYTECODE": "1"}
-    return subprocess.Popen([sys.executable, str(ROOT / "scripts" / "peer_dreamerv3_torch.py"),
+    return subprocess.Popen([sys.executable, str(DRIVER),
                              "--repo", str(repo), "--size", "tiny", "--steps", "2000", "--prefill", "1000",
                              "--eval-every", "1000", "--eval-episodes", "1", "--out", str(out), "--quiet"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -329,8 +330,104 @@ def test_sigterm_to_the_driver_stops_the_peer_with_one_line(tmp_path):
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM
     assert stderr.strip().splitlines()[-1].startswith(
-        "peer_dreamerv3_torch: stopped by SIGTERM at frame 1,000; the peer saves latest.pt")
+        "dreamerv3-torch: stopped by SIGTERM at frame 1,000; the peer saves latest.pt")
+    assert stderr.strip().endswith(f"had not saved one yet, so a rerun is refused: delete {out} to start again")
     assert "Traceback" not in stderr
     assert _gone(int(pid_file.read_text()))
     assert not (out / "done").exists()
     assert [json.loads(line)["step"] for line in (out / "eval.jsonl").read_text().splitlines()] == [1000]
+
+
+# A stand-in that keeps dreamer.main's step bookkeeping (dreamer.py:206-330 at 6ef8646)
+# without an agent: the step recounted from the saved train episodes (count_steps), the
+# prefill topping the replay up to config.prefill, an evaluation at the loop's head at
+# logger step = frames, an episode saved at each time_limit, latest.pt after each eval_every
+# block. With FAKE_HANG it stops mid-block after its first save and the evaluation after
+# it, once an episode has been saved after latest.pt (what a stop leaves behind).
+FAKE_RESUMING_DREAMER = '''
+import json, os, pathlib, time, uuid
+def main(config):
+    logdir = pathlib.Path(config.logdir)
+    train = logdir / "train_eps"
+    train.mkdir(parents=True, exist_ok=True)
+    ar = int(config.action_repeat)
+    steps, every, limit = int(config.steps) // ar, int(config.eval_every) // ar, int(config.time_limit) // ar
+    counted = sum(int(f.stem.rsplit("-", 1)[1]) - 1 for f in train.glob("*.npz"))
+    in_episode = 0
+    def simulate(n):
+        nonlocal in_episode
+        for _ in range(n):
+            in_episode += 1
+            if in_episode == limit:
+                time.sleep(0.02)                       # modification times apart
+                name = f"{time.strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex}-{limit + 1}.npz"
+                (train / name).write_bytes(b"")
+                in_episode = 0
+    prefill = max(0, int(config.prefill) - counted)
+    simulate(prefill)
+    step, saves = counted + prefill, 0
+    with open(logdir / "metrics.jsonl", "a") as log:
+        while step < steps + every:
+            log.write(json.dumps({"step": step * ar, "eval_return": float(step), "eval_length": float(limit),
+                                  "eval_episodes": 1}) + "\\n")
+            log.flush()
+            if os.environ.get("FAKE_HANG") and saves:
+                simulate(limit)                        # an episode saved after latest.pt
+                (logdir / "hanging").write_text(str(os.getpid()))
+                while True:
+                    time.sleep(0.5)
+            simulate(every)
+            step += every
+            time.sleep(0.02)
+            (logdir / "latest.pt").write_bytes(b"")
+            saves += 1
+'''
+
+
+def test_a_stop_then_a_rerun_gives_each_evaluation_once(tmp_path):
+    """SIGTERM after the first save, mid-block, then the same command again: the episode
+    saved after latest.pt is set aside, the resumed peer re-evaluates at its recounted step
+    (the save's, less the episode then in progress), that row replaces the stopped branch's
+    evaluation, and the run ends at the budget with every evaluation step once."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    repo = tmp_path / "fake-dreamerv3-torch"
+    repo.mkdir()
+    (repo / "dreamer.py").write_text(FAKE_RESUMING_DREAMER)
+    (repo / "tools.py").write_text(FAKE_TOOLS)
+    shutil.copy(DATA / "configs.yaml", repo / "configs.yaml")
+    out, logdir = tmp_path / "run", tmp_path / "run" / peer.LOGDIR
+    # episodes of 300 policy steps against blocks of 500: they end mid-block, as the
+    # learn-check runs' do (prefill 1250 policy steps)
+    command = [sys.executable, str(DRIVER), "--repo", str(repo), "--size", "tiny", "--steps", "3000",
+               "--prefill", "1000", "--eval-every", "1000", "--eval-episodes", "1",
+               "--set", "episode_limit=300", "--out", str(out), "--quiet"]
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    first = subprocess.Popen(command, env={**env, "FAKE_HANG": "1"}, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 180
+    while not (logdir / "hanging").is_file():
+        assert first.poll() is None and time.time() < deadline, first.communicate()
+        time.sleep(0.2)
+    first.send_signal(signal.SIGTERM)
+    _, stderr = first.communicate(timeout=120)
+    assert first.returncode == 128 + signal.SIGTERM, stderr
+    assert stderr.strip().splitlines()[-1].endswith("a rerun of the same command resumes from the last one")
+    assert [json.loads(line)["step"] for line in (out / "eval.jsonl").read_text().splitlines()] == [1000, 2000]
+    assert not (out / "done").exists()
+
+    second = subprocess.run(command, env=env, capture_output=True, text=True, timeout=240)
+    assert second.returncode == 0, second.stderr
+    assert "1 train episodes saved after it set aside" in second.stdout
+    assert len(list((logdir / "train_eps_after_ckpt" / "1").glob("*.npz"))) == 1
+    # recounted at 3 x 300 = 900 policy steps (the save at 1000 had 100 in progress): the
+    # re-evaluation at 1800 frames replaces the stopped branch's 2000; then every 1000
+    steps = [json.loads(line)["step"] for line in (out / "eval.jsonl").read_text().splitlines()]
+    assert steps == [1000, 1800, 2800, 3800]
+    done = json.loads((out / "done").read_text())
+    assert (done["evaluations"], done["final_step"]) == (4, 3800)
+    resumes = json.loads((out / "provenance.json").read_text())["resumes"]
+    assert [r["episodes_set_aside"] for r in resumes] == [1]

@@ -158,7 +158,7 @@ def test_learn_check_schedules_the_peer_and_names_its_missing_checkout(tmp_path)
     assert missing.returncode == 0, missing.stderr[-2000:]
     assert "warning: dreamerv3-torch runs need a checkout" in missing.stderr
     assert "SD_PEER_DREAMERV3_TORCH" in missing.stderr and "rule train:" in missing.stdout
-    job = subprocess.run([sys.executable, str(REPO / "scripts" / "peer_dreamerv3_torch.py"), "--repo", "",
+    job = subprocess.run([sys.executable, str(REPO / "baselines" / "dreamerv3-torch" / "driver.py"), "--repo", "",
                           "--out", str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
     assert job.returncode == 2 and len(job.stderr.strip().splitlines()) == 1, job.stderr
     assert "--repo (none given): not a dreamerv3-torch checkout" in job.stderr and "SD_PEER_DREAMERV3_TORCH" in job.stderr
@@ -172,7 +172,7 @@ def test_learn_check_schedules_the_peer_and_names_its_missing_checkout(tmp_path)
     assert out.count("rule baseline_dreamerv3_torch:") == 2           # two seeds
     # the checkout is read in the job's shell, not a param: a param that changed (the
     # variable unset, the checkout moved) would make Snakemake rerun finished peer runs
-    assert 'peer_dreamerv3_torch.py --repo "${SD_PEER_DREAMERV3_TORCH:-}"' in out
+    assert 'baselines/dreamerv3-torch/driver.py --repo "${SD_PEER_DREAMERV3_TORCH:-}"' in out
     assert str(checkout) not in out
     assert "--size cpu --steps 160000 --eval-every 8000 --eval-episodes 10 --train-ratio 64" in out
     assert "--set agent.batch_length=32" in out

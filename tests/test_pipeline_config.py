@@ -27,17 +27,17 @@ def test_paper_profile_is_the_papers_study():
     assert study.config["seeds"] == [0, 1, 2, 3]
     dmc = study.experiments["dmc"]
     assert dmc["tasks"] == DMC and dmc["methods"] == PAPER_DMC_METHODS
-    budgets = {r.task: r.settings["steps"] for r in study.runs.values() if r.task.startswith("metaworld/")}
+    budgets = {r.task: r.settings.steps for r in study.runs.values() if r.task.startswith("metaworld/")}
     for name, steps in [("coffee-button", 30_000), ("drawer-close", 30_000), ("handle-press", 30_000),
                         ("button-press-topdown", 100_000), ("door-open", 1_000_000),
                         ("drawer-open", 1_000_000)]:
         assert budgets[f"metaworld/{name}"] == budgets[f"metaworld/{name}-sparse"] == steps
     prior = {r.method for r in study.runs.values() if "prior-knowledge" in r.experiments}
     assert prior == {"sd-gt", "sd-gt-ground"}
-    assert study.tables["ablation"]["methods"] == ["sd-approx@persam-1", "as-input@persam-1", "naive-l2@persam-1"]
-    assert study.tables["no-sg"]["methods"] == ["sd-approx@persam-1", "no-sg@persam-1"]
+    assert study.tables["ablation"].methods == ("sd-approx@persam-1", "as-input@persam-1", "naive-l2@persam-1")
+    assert study.tables["no-sg"].methods == ("sd-approx@persam-1", "no-sg@persam-1")
     assert {"precision-recall", "noise-sweep", "test-iou-vs-return", "qualitative", "curves",
-            "iou-vs-return"} <= {f["kind"] for f in study.figures.values()}
+            "iou-vs-return"} <= {f.kind for f in study.figures.values()}
     # sd-gt on cheetah is in the main and the prior-knowledge experiment: one run, not two
     cheetah = study.runs[("dmc/cheetah-run", "sd-gt", 0)]
     assert cheetah.experiments == ("dmc", "prior-knowledge", "mask-noise")
@@ -58,7 +58,7 @@ def test_every_profile_loads():
     outside = load_study({"profile": "learn-check", "results": "/work/studies/learn-check"})  # absolute
     assert outside.runs[("dmc/cheetah-run", "random", 0)].done.startswith("/work/studies/learn-check/runs/")
     tdmpc2 = load_study({"profile": "cheetah-sd"}).runs[("dmc/cheetah-run", "tdmpc2", 0)]
-    assert tdmpc2.settings["set"]["keep_checkpoint"] is True and tdmpc2.settings["set"]["baseline.utd"] == 0.125
+    assert tdmpc2.settings.overrides["keep_checkpoint"] is True and tdmpc2.settings.overrides["baseline.utd"] == 0.125
 
 
 def test_quick_and_smoke_profiles():
@@ -73,7 +73,7 @@ def test_quick_and_smoke_profiles():
     assert all(smoke.runs[("dmc/cartpole-swingup", b, 0)].baseline for b in ("dreamerpro", "repo", "tia", "tdmpc2"))
     kinds = {r.mask.kind for r in smoke.runs.values() if r.mask}
     assert kinds == {"segformer", "corrupt"}        # a fitted mask model and a corrupted source
-    assert smoke.config["analysis"]["final_fraction"] == 0.1   # schema default filled in
+    assert smoke.analysis.final_fraction == 0.1   # schema default filled in
     # each profile keeps its own results root: smoke's finished runs are not quick's
     assert quick.results == "results" and smoke.results == "results/smoke"
     assert quick.runs[("dmc/cartpole-swingup", "dreamer", 0)].dir == "results/runs/dmc-cartpole-swingup/dreamer/seed0"
@@ -159,3 +159,28 @@ def test_budget_lines_name_the_overrides_that_change_results():
     assert not any(k in claim + tdmpc2 for k in ("ckpt_every", "keep_checkpoint", "videos"))
     kinetics = load_study({"profile": "cheetah-sd", "videos": "data/kinetics"})
     assert kinetics.budget_lines(["claim"])[0].endswith("videos data/kinetics, seeds 0, 1")
+
+
+def test_the_loader_types_the_settings_once():
+    """Run, table, figure and analysis settings are typed by the loader (analysis.settings):
+    an experiment's `run:` over the study's, the `set:` block as overrides, the training
+    config in run.yaml's key order, and the plain entries the rules hand the scripts."""
+    from analysis.settings import FigureSettings, RunSettings, TableSettings
+
+    study = load_study({"profile": "cheetah-sd"})
+    run = study.runs["dmc/cheetah-run", "tia", 0]
+    assert isinstance(run.settings, RunSettings)
+    assert run.settings.steps == 40_000 and run.settings.train_ratio == 64.0     # TIA's own budget
+    assert study.run_settings("claim").steps == 80_000
+    config = run.settings.train_config(run.task, run.method, run.seed)
+    assert list(config)[:9] == ["task", "method", "seed", "steps", "size", "eval_every",
+                                "eval_episodes", "train_ratio", "render_quality"]
+    assert config["agent.batch_length"] == 32 and config["prefill"] == 2500
+    assert RunSettings.from_dict(run.settings.as_dict()) == run.settings
+    table = study.tables["final"]
+    assert isinstance(table, TableSettings) and table.kind == "final" and table.score == "return"
+    assert TableSettings.from_dict("final", table.as_params()) == table
+    assert study.output_methods(table)[:2] == list(study.experiments[table.experiments[0]]["methods"])[:2]
+    for name, figure in study.figures.items():
+        assert isinstance(figure, FigureSettings) and FigureSettings.from_dict(name, figure.as_params()) == figure
+    assert study.analysis.bootstrap_reps == 2000

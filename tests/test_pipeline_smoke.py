@@ -88,11 +88,11 @@ def test_smoke_profile_end_to_end(tmp_path, long_timeout):
     for name, spec in study.tables.items():
         frame = pd.read_csv(results / f"tables/{name}.csv")
         ours = frame[frame.source == "ours"]
-        expected = {(t, m) for e in spec["experiments"] for t in study.experiments[e]["tasks"]
+        expected = {(t, m) for e in spec.experiments for t in study.experiments[e]["tasks"]
                     for m in study.experiments[e]["methods"]}
         assert set(zip(ours.task, ours.method)) == expected
         seeds = {(t, m): len(study.experiments[e].get("seeds", study.config["seeds"]))
-                 for e in spec["experiments"]
+                 for e in spec.experiments
                  for t in study.experiments[e]["tasks"] for m in study.experiments[e]["methods"]}
         assert [seeds[t, m] for t, m in zip(ours.task, ours.method)] == list(ours.n_seeds)
         assert ours["mean"].map(math.isfinite).all()

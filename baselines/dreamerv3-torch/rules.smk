@@ -1,8 +1,8 @@
 # Baseline "dreamerv3-torch": a second, independent DreamerV3 implementation
-# (NM512/dreamerv3-torch, MIT) trained at the study's budget by
-# scripts/peer_dreamerv3_torch.py, on its own clean DMC wrapper. It is the learn-check
-# profile's check that our agent learns like another implementation at the same
-# configuration (same sizes, batch, train ratio, prefill and env steps; one thread).
+# (NM512/dreamerv3-torch, MIT) trained at the study's budget by this folder's driver.py,
+# on its own clean DMC wrapper. It is the learn-check profile's check that our agent
+# learns like another implementation at the same configuration (same sizes, batch, train
+# ratio, prefill and env steps; one thread).
 #
 # Its code stays outside the project: point $SD_PEER_DREAMERV3_TORCH at a checkout
 # (git clone https://github.com/NM512/dreamerv3-torch DIR) before running a study that
@@ -11,7 +11,7 @@
 # config.yaml (the peer config and every difference from ours), provenance.json (its
 # commit and checkout), `done` last.
 
-PEER_DREAMERV3_TORCH = os.path.join(workflow.basedir, "scripts", "peer_dreamerv3_torch.py")
+PEER_DREAMERV3_TORCH = baseline_file("dreamerv3-torch", "driver.py")
 
 
 PEER_DREAMERV3_TORCH_REPO = os.environ.get("SD_PEER_DREAMERV3_TORCH", "")
@@ -29,15 +29,15 @@ if not os.path.isfile(os.path.join(PEER_DREAMERV3_TORCH_REPO, "dreamer.py")) and
     )
 
 
-def peer_dreamerv3_torch_args(wildcards):
+def dreamerv3_torch_baseline_args(wildcards):
     s = run_settings(wildcards, "dreamerv3-torch")   # the study's budget for this run
-    args = [f"--size {s['size']}", f"--steps {s['steps']}", f"--eval-every {s['eval_every']}",
-            f"--eval-episodes {s['eval_episodes']}", f"--train-ratio {s['train_ratio']:g}"]
-    if s.get("prefill") is not None:
-        args.append(f"--prefill {s['prefill']}")
-    if s.get("device"):
-        args.append(f"--device {s['device']}")
-    for key, value in (s.get("set") or {}).items():
+    args = [f"--size {s.size}", f"--steps {s.steps}", f"--eval-every {s.eval_every}",
+            f"--eval-episodes {s.eval_episodes}", f"--train-ratio {s.train_ratio:g}"]
+    if s.prefill is not None:
+        args.append(f"--prefill {s.prefill}")
+    if s.device:
+        args.append(f"--device {s.device}")
+    for key, value in s.overrides.items():
         args.append(f"--set {key}={value}")
     return " ".join(args)
 
@@ -51,7 +51,7 @@ rule baseline_dreamerv3_torch:
         # (the checkout is read in the shell, not a param: a param that changes -- unset,
         # moved -- would make Snakemake rerun the finished peer runs)
         task=lambda wc: paths.task_from_slug(wc.task),
-        args=peer_dreamerv3_torch_args,
+        args=dreamerv3_torch_baseline_args,
         out=lambda wc, output: os.path.dirname(output.done),
     threads: 1
     shell:

@@ -11,21 +11,21 @@ def rule_name(prefix, name):
 
 
 def analysis_params(spec, runs):
-    """What the analysis scripts need: the runs, the output spec and the study context."""
-    exps = spec["experiments"]
+    """What the analysis scripts need: the runs, the output's settings (a TableSettings or
+    FigureSettings, as the plain dict of the study file) and the study context."""
     return {
         "runs": [r.record() for r in runs],
-        "spec": spec,
+        "spec": spec.as_params(),
         "profile": study.profile,
         "description": study.config["description"],
-        "budget": study.budget_lines(exps),
-        "analysis": study.config["analysis"],
+        "budget": study.budget_lines(spec.experiments),
+        "analysis": study.analysis.as_params(),
         # mask models given pretrained weights; the others' labels say "(offline)"
         "pretrained": sorted(m for m, w in study.config["masks"]["weights"].items() if w),
         # each method's step budget in this output (the peer check compares up to it)
-        "steps": {m: max(r.settings["steps"] for r in runs if r.method == m) for m in sorted({r.method for r in runs})},
-        "methods": spec.get("methods") or list(dict.fromkeys(m for e in exps for m in study.experiments[e]["methods"])),
-        "tasks": spec.get("tasks") or list(dict.fromkeys(t for e in exps for t in study.experiments[e]["tasks"])),
+        "steps": {m: max(r.settings.steps for r in runs if r.method == m) for m in sorted({r.method for r in runs})},
+        "methods": study.output_methods(spec),
+        "tasks": study.output_tasks(spec),
     }
 
 
@@ -45,7 +45,7 @@ rule aggregate:
         RESULTS + "/logs/analysis/aggregate.log",
     params:
         runs=[r.record() for r in study.runs.values()],
-        analysis=study.config["analysis"],
+        analysis=study.analysis.as_params(),
     script:
         "../scripts/aggregate.py"
 
@@ -90,7 +90,7 @@ for _name, _spec in study.figures.items():
                 f"{RESULTS}/figures/{_name}.png",
                 caption="../report/output.rst",
                 category="Figures",
-                labels={"figure": _name, "kind": _spec["kind"]},
+                labels={"figure": _name, "kind": _spec.kind},
             ),
             pdf=f"{RESULTS}/figures/{_name}.pdf",
         log:

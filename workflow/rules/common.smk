@@ -67,19 +67,20 @@ def study_run(wildcards, method=None):
     return RUNS_BY_PATH[key]
 
 
-def run_settings(wildcards, method=None) -> dict:
-    """Settings of a run (steps, eval_every, eval_episodes, size, render_quality, set, ...);
-    baseline rules call run_settings(wildcards, "<name>")."""
-    return dict(study_run(wildcards, method).settings)
+def run_settings(wildcards, method=None):
+    """The budget of a run, an analysis.settings.RunSettings (steps, eval_every,
+    eval_episodes, size, train_ratio, render_quality, prefill, device, overrides: the `set:`
+    block); baseline rules call run_settings(wildcards, "<name>")."""
+    return study_run(wildcards, method).settings
 
 
 def policy_baseline_args(wildcards, name) -> str:
     """The flags of a policy-only baseline's script (sd.agent.policy_baseline) for the run of
     baselines/NAME: the study's budget and evaluation protocol, its episode limit, videos."""
     s = run_settings(wildcards, name)
-    limit = (s.get("set") or {}).get("episode_limit", 0)
-    return (f"--steps {s['steps']} --eval-every {s['eval_every']} "
-            f"--eval-episodes {s['eval_episodes']} --render-quality {s['render_quality']} "
+    limit = s.overrides.get("episode_limit", 0)
+    return (f"--steps {s.steps} --eval-every {s.eval_every} "
+            f"--eval-episodes {s.eval_episodes} --render-quality {s.render_quality} "
             f"--episode-limit {limit} {videos_option()}").rstrip()
 
 
@@ -91,21 +92,13 @@ def baseline_file(name, filename) -> str:
 
 
 def run_config(run) -> dict:
-    """A run's settings as `sd train --config` reads them: the one place the study's run
-    settings become the training config (flags stay for people at the shell)."""
-    s = run.settings
-    config = {"task": run.task, "method": run.method, "seed": run.seed, "steps": s["steps"],
-              "size": s["size"], "eval_every": s["eval_every"], "eval_episodes": s["eval_episodes"],
-              "train_ratio": float(s["train_ratio"]), "render_quality": s["render_quality"]}
-    for key in ("device", "prefill"):
-        if s.get(key) is not None and s.get(key) != "":
-            config[key] = s[key]
-    if study.config.get("videos") and trains_distracted(run.method):
-        # left out when unset (run.yaml as before the key existed) and for clean-env runs,
-        # which draw no video: their finished folders stay valid whatever the videos
-        config["videos"] = study.config["videos"]
-    config.update(s.get("set") or {})     # dotted keys (agent.batch_length, baseline.X, ...)
-    return config
+    """A run's settings as `sd train --config` reads them (RunSettings.train_config): the
+    one place the study's run settings become the training config (flags stay for people
+    at the shell). The study's videos are left out when unset (run.yaml as before the key
+    existed) and for clean-env runs, which draw no video: their finished folders stay valid
+    whatever the videos."""
+    videos = study.config.get("videos") if trains_distracted(run.method) else None
+    return run.settings.train_config(run.task, run.method, run.seed, videos=videos)
 
 
 def trains_distracted(method: str) -> bool:

@@ -1,8 +1,9 @@
-"""The peer's logdir made fit for a resume (scripts/peer_dreamerv3_torch.py): NM512/
+"""The peer's logdir made fit for a resume (the dreamerv3-torch driver, driver.py): NM512/
 dreamerv3-torch saves latest.pt only after each eval_every block but recounts its step from
 the saved train episodes, and its logger appends lines that a kill can cut. Each function
 here checks or repairs one of these before the peer is started again (file:line at commit
-6ef8646). Loaded by path by the driver (scripts/ is not a package).
+6ef8646). Loaded by path by the driver (`sd.runtime.load_sibling`, as module
+dreamerv3_torch_peer_logdir).
 """
 from __future__ import annotations
 

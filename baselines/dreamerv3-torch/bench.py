@@ -10,7 +10,7 @@ updates alternate, so every pair sees the same machine state (this VM's speed dr
 ~20% over minutes), and both share the allocator and OpenMP settings `import sd` applies.
 
     git clone https://github.com/NM512/dreamerv3-torch DIR   # measured at commit 7433d1e
-    python scripts/bench_dreamerv3_torch.py --repo DIR [--pairs 6] [--threads 2] [--json out.json]
+    python baselines/dreamerv3-torch/bench.py --repo DIR [--pairs 6] [--threads 2] [--json out.json]
 
 dreamer.py imports modules its update never calls (ruamel.yaml, exploration, envs,
 parallel); they are replaced by empty modules so no extra packages are needed.
@@ -28,8 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from peer_dreamerv3_torch import config_map  # noqa: E402 (the same config reading)
+ROOT = Path(__file__).resolve().parents[2]     # the repository: sd importable (run as a script)
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from sd.runtime import load_sibling  # noqa: E402
+
+# the driver's config reading (this folder's peer_config.py), under the driver's module name
+config_map = load_sibling(__file__, "peer_config", "dreamerv3_torch_peer_config")
 
 B, T, A, SIDE = 16, 64, 6, 64
 

@@ -1,9 +1,9 @@
-"""The configuration side of scripts/peer_dreamerv3_torch.py: this suite's resolved run
+"""The configuration side of the dreamerv3-torch driver (driver.py): this suite's resolved run
 config (a study profile's `run:` block, flags, `--set`) mapped onto NM512/dreamerv3-torch's
 config keys, and the peer's full config built from its own configs.yaml. What each key
 means to the peer (frames against policy steps, the prefill, the train ratio) is in the
-driver's docstring; this file only translates. Loaded by path by the driver (scripts/ is
-not a package).
+driver's docstring; this file only translates. Loaded by path by the driver and bench.py
+(`sd.runtime.load_sibling`, as module dreamerv3_torch_peer_config).
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from sd.errors import UserError as UsageError   # a bad flag or input: one line, exit 2
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]     # the repository (its configs/study/)
 PEER_BASE = ("defaults", "dmc_vision")     # configs.yaml sections the peer's DMC runs use
 
 # Our agent/run keys -> peer keys, always passed (sizes, batch, budget).

@@ -3,11 +3,11 @@ configuration and write its evaluations as a run folder of ours, so the same tab
 figure code read both. Its code stays in its own checkout; this script only drives it.
 
     git clone https://github.com/NM512/dreamerv3-torch DIR      # read at commit 6ef8646
-    python scripts/peer_dreamerv3_torch.py --repo DIR --profile learn-check \\
+    python baselines/dreamerv3-torch/driver.py --repo DIR --profile learn-check \\
         --task dmc/cheetah-run --seed 0 --out results/peer/dmc-cheetah-run/dreamerv3-torch/seed0
-    python scripts/peer_dreamerv3_torch.py --repo DIR --size tiny --steps 2000 --prefill 1000 \\
+    python baselines/dreamerv3-torch/driver.py --repo DIR --size tiny --steps 2000 --prefill 1000 \\
         --eval-every 1000 --eval-episodes 1 --batch 4x16 --out /tmp/peer-smoke
-    python scripts/peer_dreamerv3_torch.py --out RUN --convert-only   # re-read its logs only
+    python baselines/dreamerv3-torch/driver.py --out RUN --convert-only   # re-read its logs only
 
 The budget comes from a study profile's `run:` block (configs/study/NAME.yaml: size,
 steps, prefill, train_ratio, eval_every, eval_episodes, ..., and `set:` overrides), from
@@ -89,13 +89,15 @@ import time
 import types
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]     # the repository: sd and analysis (run as a script)
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.peer_logs import eval_rows as convert, metrics_rows  # noqa: E402,F401  (light: no torch)
 from sd.agent import rundir  # noqa: E402
+from sd.runtime import load_sibling  # noqa: E402
 
+NAME = "dreamerv3-torch"                   # the folder's name: the prefix of its one-line ends
 PEER = "NM512/dreamerv3-torch"
 LOGDIR = "peer_logdir"
 CHILD_CONFIG = "peer_config.json"
@@ -103,16 +105,10 @@ POLL_S = 5.0                               # seconds between looks at the peer's
 PRINT_S = 30.0                             # seconds between progress lines
 
 
-def _sibling(name: str):
-    """scripts/<name>.py, loaded by path (scripts/ is not a package, and the peer's checkout
-    goes first on sys.path in the child)."""
-    from sd.runtime import load_sibling
-
-    return load_sibling(__file__, name)
-
-
-config_map = _sibling("peer_dreamerv3_torch_config")    # ours -> the peer's config keys
-repair = _sibling("peer_dreamerv3_torch_logdir")      # the peer's logdir before a resume
+# This folder's other files, loaded by path under names of their own (the folder is not on
+# sys.path, and the peer's checkout goes first on it in the child).
+config_map = load_sibling(__file__, "peer_config", "dreamerv3_torch_peer_config")   # ours -> the peer's keys
+repair = load_sibling(__file__, "peer_logdir", "dreamerv3_torch_peer_logdir")       # its logdir before a resume
 UsageError = config_map.UsageError          # = sd.errors.UserError
 
 
@@ -369,10 +365,11 @@ def run(args) -> int:
             rc, stopped = _train(args, out, logdir, target)
         except _Terminated as stop:
             _refresh(out, logdir)
-            print(f"peer_dreamerv3_torch: stopped by SIGTERM at frame {_last_step(logdir) or 0:,}; "
+            then = ("a rerun of the same command resumes from the last one" if (logdir / "latest.pt").is_file()
+                    else f"it had not saved one yet, so a rerun is refused: delete {out} to start again")
+            print(f"{NAME}: stopped by SIGTERM at frame {_last_step(logdir) or 0:,}; "
                   f"the peer saves latest.pt after each eval_every block ({config['eval_every']} "
-                  f"frames), and a rerun of the same command resumes from the last one",
-                  file=sys.stderr)
+                  f"frames), and {then}", file=sys.stderr)
             return 128 + stop.args[0]
     rows = _refresh(out, logdir)
     wall = time.time() - start
@@ -434,7 +431,7 @@ def main(argv=None) -> int:
             return 0
         return run(args)
 
-    return exit_code("peer_dreamerv3_torch", body)
+    return exit_code(NAME, body)
 
 
 if __name__ == "__main__":
