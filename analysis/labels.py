@@ -2,7 +2,9 @@
 "SD^PerSAM_1" (Markdown/plots) or "SD$^{\\textrm{PerSAM}}_{1}$" (LaTeX), as in the paper."""
 from __future__ import annotations
 
+import functools
 import re
+from pathlib import Path
 
 from sd.methods import METHODS_FILE, method_table, split_method  # noqa: F401 (METHODS_FILE re-exported)
 
@@ -70,11 +72,23 @@ def _spec_parts(spec: str) -> tuple[str, str | None]:
     return spec, None
 
 
+# The baselines/ beside this analysis/ (the workflow's own): a copy of the workflow with a
+# folder of its own added, as the pipeline tests make, labels that folder's methods, though
+# the `sd` it imports (and sd.baselines.BASELINES_DIR) is the installed suite's.
+BASELINES_DIR = Path(__file__).resolve().parent.parent / "baselines"
+
+
+@functools.lru_cache(maxsize=None)
+def _baseline_methods(baselines_dir: Path) -> dict:
+    """Method name -> sd.baselines.BaselineMethod over every folder (read once)."""
+    from sd.baselines import method_owners
+    return {m: b.methods[m] for m, b in method_owners(None, baselines_dir).items()}
+
+
 def _baseline_label(method: str, key: str) -> str | None:
     """The label a baseline folder's baseline.yaml gives its method (sd.baselines), None for
     a method no folder provides."""
-    from sd.baselines import baseline_method
-    entry = baseline_method(method)
+    entry = _baseline_methods(BASELINES_DIR).get(method)
     if entry is None:
         return None
     if key == "tex":

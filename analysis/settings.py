@@ -4,9 +4,10 @@ a run's budget (`run:`), a table's and a figure's spec (`tables:`, `figures:`) a
 statistics (`analysis:`). Each field is the schema key of the same name (documented there),
 except `RunSettings.overrides`, the `set:` block.
 
-The rules hand the analysis scripts plain dicts (`as_params()`: what Snakemake records to
-decide whether a job's params changed), which the scripts turn back into these types
-(`from_dict`), so no code past the loader reads a study by string keys.
+The rules hand the analysis scripts plain dicts (`as_params()`: the study file's entry
+itself, key order included, since Snakemake compares a param's repr to decide whether a
+finished job must rerun), which the scripts turn back into these types (`from_dict`), so no
+code past the loader reads a study by string keys.
 """
 from __future__ import annotations
 
@@ -74,13 +75,15 @@ class AnalysisSettings:
     bootstrap_reps: int = 2000
     confidence: float = 0.95
     seed: int = 0
+    raw: dict | None = field(default=None, compare=False, repr=False)   # the file's block
 
     @classmethod
     def from_dict(cls, block: dict) -> "AnalysisSettings":
-        return cls(**block)
+        return cls(**block, raw=dict(block))
 
     def as_params(self) -> dict:
-        return dataclasses.asdict(self)
+        return dict(self.raw) if self.raw is not None else {
+            f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "raw"}
 
 
 @dataclass(frozen=True)
@@ -96,13 +99,14 @@ class TableSettings:
     score: str = "return"           # return | success
     reference_mask: str | None = None
     after: float | None = None      # peer-check: compare after this fraction of the budget
+    raw: dict | None = field(default=None, compare=False, repr=False)   # the file's entry
 
     @classmethod
     def from_dict(cls, name: str, spec: dict) -> "TableSettings":
         spec = dict(spec)
-        return cls(name=name, **{**spec, "experiments": tuple(spec.get("experiments", ())),
-                                 "methods": _tuple(spec.get("methods")),
-                                 "tasks": _tuple(spec.get("tasks"))})
+        return cls(name=name, raw=dict(spec), **{**spec, "experiments": tuple(spec.get("experiments", ())),
+                                                "methods": _tuple(spec.get("methods")),
+                                                "tasks": _tuple(spec.get("tasks"))})
 
     def as_params(self) -> dict:
         """The study file's entry (schema defaults filled, unset keys left out)."""
@@ -120,12 +124,13 @@ class FigureSettings:
     tasks: tuple | None = None
     reference: str | tuple | None = None   # curves: published curves beside ours
     score: str = "return"
+    raw: dict | None = field(default=None, compare=False, repr=False)   # the file's entry
 
     @classmethod
     def from_dict(cls, name: str, spec: dict) -> "FigureSettings":
         spec = dict(spec)
         ref = spec.get("reference")
-        return cls(name=name, **{**spec, "experiments": tuple(spec.get("experiments", ())),
+        return cls(name=name, raw=dict(spec), **{**spec, "experiments": tuple(spec.get("experiments", ())),
                                  "methods": _tuple(spec.get("methods")),
                                  "tasks": _tuple(spec.get("tasks")),
                                  "reference": ref if ref is None or isinstance(ref, str) else tuple(ref)})
@@ -135,11 +140,13 @@ class FigureSettings:
 
 
 def _entry(settings) -> dict:
-    """A table's or figure's entry as the study file has it: lists for tuples, unset keys
-    (None) left out, no name (it is the entry's key)."""
+    """A table's or figure's entry as the study file has it: the file's own when it came from
+    one (key order too), else lists for tuples, unset keys (None) left out, no name."""
+    if settings.raw is not None:
+        return dict(settings.raw)
     out = {}
     for f in dataclasses.fields(settings):
         value = getattr(settings, f.name)
-        if f.name != "name" and value is not None:
+        if f.name not in ("name", "raw") and value is not None:
             out[f.name] = list(value) if isinstance(value, tuple) else value
     return out

@@ -111,7 +111,7 @@ class Study:
 
     def run_settings(self, experiment: str) -> RunSettings:
         """An experiment's budget: the study's `run:` with the experiment's own over it."""
-        return RunSettings.from_dict({**self.config["run"], **self.experiments[experiment].get("run", {})})
+        return _run_settings(self.config, experiment)
 
     def select(self, experiments, methods=None, tasks=None) -> list[StudyRun]:
         """Runs of `experiments`, optionally only `methods` / `tasks`, in config order."""
@@ -268,6 +268,10 @@ def _one_line(error) -> str:
 
 def _check_names(study: dict, tasks, where: str, baselines_dir: Path) -> None:
     available = baseline_names(baselines_dir)
+    try:   # every folder, enabled or not: the rules name the methods of those not enabled too
+        method_owners(None, baselines_dir)
+    except UserError as exc:
+        raise UserError(f"{where}: {exc}") from None
     for name in study["baselines"]:
         if name not in available:
             raise UserError(f"{where}: at baselines: unknown baseline {name!r}; valid "
@@ -345,12 +349,18 @@ def method_mask_spec(method: str, baselines=(), baselines_dir: Path = BASELINES_
         raise UserError(f"method {method!r}: {exc}") from None
 
 
+def _run_settings(study: dict, experiment: str) -> RunSettings:
+    """The budget of `experiment`: the study's `run:` with the experiment's `run:` over it
+    (shallow: an experiment's `set:` replaces the study's)."""
+    return RunSettings.from_dict({**study["run"], **study["experiments"][experiment].get("run", {})})
+
+
 def _expand_runs(study: dict, where: str, baselines_dir: Path = BASELINES_DIR) -> dict:
     runs: dict = {}
     mask_seed = study["masks"]["seed"]
     provided = method_owners(study["baselines"], baselines_dir)
     for exp_name, exp in study["experiments"].items():
-        settings = RunSettings.from_dict({**study["run"], **exp.get("run", {})})
+        settings = _run_settings(study, exp_name)
         for task in exp["tasks"]:
             for method in exp["methods"]:
                 for seed in exp.get("seeds", study["seeds"]):

@@ -37,8 +37,11 @@ def discount_of(run: Path) -> float:
     path = run / rundir.CONFIG
     if not path.is_file():
         raise UserError(f"{run}: no {rundir.CONFIG} (a run folder has one)")
-    agent = (yaml.safe_load(path.read_text()) or {}).get("agent") or {}
-    return 1.0 - 1.0 / float(agent.get("horizon", 333.0))
+    try:
+        config = yaml.safe_load(path.read_text()) or {}
+        return 1.0 - 1.0 / float(((config.get("agent") or {}).get("horizon", 333.0)))
+    except (yaml.YAMLError, AttributeError, TypeError, ValueError, ZeroDivisionError):
+        raise UserError(f"{path}: not a run's config (no number at agent.horizon)") from None
 
 
 def stretches(rows: list[dict], every: int, discount: float) -> list[dict]:
@@ -66,7 +69,7 @@ def stretches(rows: list[dict], every: int, discount: float) -> list[dict]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("runs", nargs="+", type=Path, help="run folders (metrics.jsonl, config.yaml)")
-    p.add_argument("--every", type=int, default=8000, help="env steps per stretch")
+    p.add_argument("--every", type=_positive, default=8000, help="env steps per stretch")
     args = p.parse_args(argv)
     from sd.agent import rundir
 
@@ -74,17 +77,25 @@ def main(argv=None) -> int:
         for run in args.runs:
             if not (run / rundir.METRICS).is_file():
                 raise UserError(f"{run}: no {rundir.METRICS} (a run folder of sd train has one)")
-            rows = rundir.read_jsonl(run / rundir.METRICS, need=("step",))
+            # live: a run still training may have a half-written last line
+            rows = rundir.read_jsonl(run / rundir.METRICS, live=True, need=("step",))
             print(f"{run} (discount {discount_of(run):.4f})")
             print("  env steps       updates  value  target   gap  rise/update  updates per gap  of stationary")
             for s in stretches(rows, args.every, discount_of(run)):
                 print(f"  {s['steps'][0]:>6}-{s['steps'][1]:<7} {s['updates']:>7.0f} {s['value']:6.2f} "
                       f"{s['target']:7.2f} {s['gap']:5.2f} {s['rise']:12.4f} {s['updates_per_gap']:16.0f} "
                       f"{s['of_stationary']:14.2f}")
-    except UserError as exc:
+    except (UserError, rundir.RunLogError) as exc:
         print(f"critic_lag: error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive number of env steps, not {value}")
+    return value
 
 
 if __name__ == "__main__":

@@ -101,20 +101,24 @@ def _load(name: str, baselines_dir: str) -> Baseline:
     if not isinstance(meta, dict) or set(meta) - _KEYS:
         raise UserError(f"{path}: expected a mapping with keys {sorted(_KEYS)}")
     entries = meta.get("methods") or {name: {}}
-    if not isinstance(entries, dict):
+    if not isinstance(entries, dict) or not all(isinstance(m, str) for m in entries):
         raise UserError(f"{path}: methods must map method names to {{label, tex}}")
     methods = {}
     for method, entry in entries.items():
         entry = entry or {}
         if not isinstance(entry, dict) or set(entry) - _METHOD_KEYS:
             raise UserError(f"{path}: methods.{method}: expected keys {sorted(_METHOD_KEYS)}")
-        methods[method] = BaselineMethod(method, str(entry.get("label", method)), entry.get("tex"))
+        if not all(isinstance(entry.get(k, ""), str) for k in _METHOD_KEYS):
+            raise UserError(f"{path}: methods.{method}: label and tex must be text")
+        methods[method] = BaselineMethod(method, entry.get("label", method), entry.get("tex"))
     core = meta.get("core", False)
     if not isinstance(core, bool):
         raise UserError(f"{path}: core must be true or false, not {core!r}")
     if core and not (folder / TRAIN_FILE).is_file():
         raise UserError(f"{path}: core: true, but the folder has no {TRAIN_FILE}")
     suites = meta.get("suites")
+    if suites is not None and (not isinstance(suites, list) or not all(isinstance(x, str) for x in suites)):
+        raise UserError(f"{path}: suites must be a list of task domains (e.g. [dmc, metaworld]), not {suites!r}")
     return Baseline(name, folder, methods, tuple(suites) if suites is not None else None, core)
 
 
@@ -125,8 +129,16 @@ def load_baselines(names=None, baselines_dir: Path = BASELINES_DIR) -> dict[str,
 
 
 def method_owners(names=None, baselines_dir: Path = BASELINES_DIR) -> dict[str, Baseline]:
-    """Method name -> the Baseline whose rule provides it, over `names` (default: every folder)."""
-    return {method: b for b in load_baselines(names, baselines_dir).values() for method in b.methods}
+    """Method name -> the Baseline whose rule provides it, over `names` (default: every
+    folder). Two folders that name the same method are a one-line error."""
+    owners: dict[str, Baseline] = {}
+    for b in load_baselines(names, baselines_dir).values():
+        for method in b.methods:
+            if method in owners:
+                raise UserError(f"baselines {owners[method].name}/ and {b.name}/ both provide method "
+                                f"{method!r} ({META_FILE}); a method has one folder")
+            owners[method] = b
+    return owners
 
 
 def baseline_method(method: str, baselines_dir: Path = BASELINES_DIR) -> BaselineMethod | None:

@@ -53,6 +53,9 @@ def test_a_folder_names_its_methods_labels_suites_and_core(tmp_path):
     ("core: yes please\n", "core must be true or false, not 'yes please'"),
     ("core: true\n", "core: true, but the folder has no train.py"),
     ("methods: {a: [\n", "malformed"),
+    ("suites: dmc\n", "suites must be a list of task domains (e.g. [dmc, metaworld]), not 'dmc'"),
+    ("methods:\n  bad: {label: [B]}\n", "methods.bad: label and tex must be text"),
+    ("methods:\n  1: {label: B}\n", "methods must map method names to {label, tex}"),
 ])
 def test_a_malformed_baseline_yaml_is_one_line_naming_the_file(tmp_path, meta, message):
     folder(tmp_path, "bad", meta)
@@ -60,6 +63,13 @@ def test_a_malformed_baseline_yaml_is_one_line_naming_the_file(tmp_path, meta, m
         load_baseline("bad", tmp_path)
     text = str(exc.value)
     assert message in text and "bad/baseline.yaml" in text and "\n" not in text
+
+
+def test_two_folders_with_one_method_are_one_line(tmp_path):
+    folder(tmp_path, "a", "methods:\n  shared: {label: A}\n")
+    folder(tmp_path, "b", "methods:\n  shared: {label: B}\n")
+    with pytest.raises(UserError, match=r"^baselines a/ and b/ both provide method 'shared'"):
+        method_owners(None, tmp_path)
 
 
 def test_an_unknown_baseline_names_the_folders(tmp_path):

@@ -43,3 +43,25 @@ def test_a_folder_without_metrics_is_one_line(tmp_path, capsys):
     assert critic_lag.main([str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert err == f"critic_lag: error: {tmp_path}: no metrics.jsonl (a run folder of sd train has one)"
+
+
+def test_bad_logs_and_configs_are_one_line(tmp_path, capsys):
+    rows = [{"step": 1000, "updates": 10, "critic/value": 1.0, "actor/ret": 2.0, "actor/imag_reward": 0.1}]
+    run = run_folder(tmp_path, rows)
+    with (run / "metrics.jsonl").open("a") as f:        # a run still training: half a line
+        f.write('{"step": 20')
+    assert critic_lag.main([str(run)]) == 0
+    (run / "metrics.jsonl").write_text('{"step": 1}\nnot json\n{"step": 2}\n')   # damaged mid-file
+    assert critic_lag.main([str(run)]) == 2
+    assert "metrics.jsonl" in capsys.readouterr().err
+    run_folder(tmp_path, rows)
+    (run / "config.yaml").write_text("agent: {horizon: [1, 2]}\n")
+    assert critic_lag.main([str(run)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("not a run's config (no number at agent.horizon)") and "\n" not in err
+    (run / "config.yaml").unlink()
+    assert critic_lag.main([str(run)]) == 2
+    assert "no config.yaml" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        critic_lag.main([str(run), "--every", "0"])
+    assert "must be a positive number of env steps, not 0" in capsys.readouterr().err

@@ -66,6 +66,7 @@ def workflow_copy(tmp_path):
     folder.mkdir()
     (folder / "rules.smk").write_text(textwrap.dedent(RULES))
     (folder / "fake_run.py").write_text(textwrap.dedent(FAKE_RUN))
+    (folder / "baseline.yaml").write_text("methods:\n  throwaway:\n    label: Throwaway BL\n")
     study = tmp_path / "study.yaml"
     study.write_text(yaml.safe_dump({
         "profile": "smoke", "baselines": ["throwaway"],
@@ -112,7 +113,7 @@ def test_throwaway_baseline_reaches_the_table(workflow_copy):
     md = (work / "results/smoke/tables/b.md").read_text()
     # seeds 0 and 1 return 42 and 43: mean 42.5, SEM 0.5
     assert "| Cartpole Swingup | **42.5 ± 0.5** |" in md
-    assert "throwaway" in md.splitlines()[2]
+    assert "Throwaway BL" in md.splitlines()[2]           # the copy's own baseline.yaml labels it
     smoke = yaml.safe_load((repo / "configs/study/smoke.yaml").read_text())
     run = work / "results/smoke/runs/dmc-cartpole-swingup/throwaway/seed1"
     log = work / "results/smoke/logs/train/dmc-cartpole-swingup/throwaway/seed1.log"

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from analysis.study import load_study
+from analysis.study import PROFILES_DIR, load_study
 from sd.errors import UserError
 
 REPO = Path(__file__).resolve().parent.parent
@@ -184,3 +184,26 @@ def test_the_loader_types_the_settings_once():
     for name, figure in study.figures.items():
         assert isinstance(figure, FigureSettings) and FigureSettings.from_dict(name, figure.as_params()) == figure
     assert study.analysis.bootstrap_reps == 2000
+
+
+@pytest.mark.parametrize("profile", sorted(p.stem for p in PROFILES_DIR.glob("*.yaml")))
+def test_the_scripts_get_each_entry_as_the_study_file_has_it(profile):
+    """Snakemake reruns a finished job whose params' repr changed: the entries the analysis
+    rules hand their scripts are the study file's own, key order included."""
+    study = load_study({"profile": profile})
+    for kind in ("tables", "figures"):
+        for name, settings in getattr(study, kind).items():
+            assert repr(settings.as_params()) == repr(study.config[kind][name]), (kind, name)
+    assert repr(study.analysis.as_params()) == repr(study.config["analysis"])
+
+
+def test_a_malformed_baseline_folder_the_study_does_not_enable_stops_it_in_one_line(tmp_path):
+    bad = tmp_path / "broken"
+    bad.mkdir()
+    (bad / "rules.smk").write_text("")
+    (bad / "baseline.yaml").write_text("suites: dmc\n")
+    with pytest.raises(UserError) as exc:
+        load_study({"profile": "quick"}, baselines_dir=tmp_path)
+    text = str(exc.value)
+    assert text.startswith("configs/study/quick.yaml: ") and "broken/baseline.yaml: suites must be a list" in text
+    assert "\n" not in text
