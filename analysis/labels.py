@@ -2,7 +2,6 @@
 "SD^PerSAM_1" (Markdown/plots) or "SD$^{\\textrm{PerSAM}}_{1}$" (LaTeX), as in the paper."""
 from __future__ import annotations
 
-import functools
 import re
 from pathlib import Path
 
@@ -78,17 +77,11 @@ def _spec_parts(spec: str) -> tuple[str, str | None]:
 BASELINES_DIR = Path(__file__).resolve().parent.parent / "baselines"
 
 
-@functools.lru_cache(maxsize=None)
-def _baseline_methods(baselines_dir: Path) -> dict:
-    """Method name -> sd.baselines.BaselineMethod over every folder (read once)."""
-    from sd.baselines import method_owners
-    return {m: b.methods[m] for m, b in method_owners(None, baselines_dir).items()}
-
-
 def _baseline_label(method: str, key: str) -> str | None:
     """The label a baseline folder's baseline.yaml gives its method (sd.baselines), None for
     a method no folder provides."""
-    entry = _baseline_methods(BASELINES_DIR).get(method)
+    from sd.baselines import baseline_method
+    entry = baseline_method(method, BASELINES_DIR)
     if entry is None:
         return None
     if key == "tex":

@@ -142,9 +142,14 @@ def method_owners(names=None, baselines_dir: Path = BASELINES_DIR) -> dict[str, 
 
 
 def baseline_method(method: str, baselines_dir: Path = BASELINES_DIR) -> BaselineMethod | None:
-    """The BaselineMethod named `method` in any folder, None when no folder provides it."""
-    owner = method_owners(None, baselines_dir).get(method)
-    return owner.methods[method] if owner else None
+    """The BaselineMethod named `method` in any folder, None when no folder provides it
+    (the folders are read once per `baselines_dir`: the labels ask for every cell)."""
+    return _all_methods(str(Path(baselines_dir).resolve())).get(method)
+
+
+@functools.lru_cache(maxsize=None)
+def _all_methods(baselines_dir: str) -> dict:
+    return {m: b.methods[m] for m, b in method_owners(None, Path(baselines_dir)).items()}
 
 
 def core_names(baselines_dir: Path = BASELINES_DIR) -> list[str]:

@@ -84,9 +84,9 @@ def main(name: str, make_policy: Callable, argv=None, description: str | None = 
     atomic_write(out / rundir.CONFIG, _yaml({"baseline": name, **vars(args)}))
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                             cwd=Path(__file__).resolve().parent).stdout.strip() or None
-    atomic_write(out / rundir.PROVENANCE, json.dumps({
+    rundir.record_provenance(out, {
         "git_commit": commit, "python": platform.python_version(), "device": "cpu",
-        "numpy": np.__version__, "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}, indent=1))
+        "numpy": np.__version__, "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     rows, start = [], time.time()
     for step in range(0, args.steps + 1, args.eval_every):
         results = [episode(env, policy, args.episode_limit) for _ in range(args.eval_episodes)]
