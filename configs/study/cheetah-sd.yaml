@@ -87,6 +87,8 @@ experiments:
   # beside them for ~40 min; SD-approx's mask model is 13% of its run (BENCHMARKS.md)
   # Naive L2 (session 21, the same machine): 2.36 h per run (8,488-8,589 s) side by side,
   # tests at nice 10 beside them for ~1.5 h
+  # No SG (sessions 22-23, the same machine): 10,192 s of wall time per run with two stops
+  # and resumes, side by side, tests at nice 10 beside them for ~2 h
   ablation:
     description: >-
       the paper's own method and its ablations (issue 33): SD-approx (mask head, stop-gradient,

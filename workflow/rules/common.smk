@@ -87,8 +87,9 @@ def policy_baseline_args(wildcards, name) -> str:
 def baseline_file(name, filename) -> str:
     """Path of a file in baselines/<name>/ (for a baseline rule's shell command). A fixed
     path, unlike workflow.source_path(), whose cache path changes every invocation and
-    would make Snakemake rerun the rule for "changed params"."""
-    return os.path.join(workflow.basedir, "baselines", name, filename)
+    would make Snakemake rerun the rule for "changed params". The study's baselines folder,
+    the one its registry read, so a rule and the study agree on which folder is meant."""
+    return os.path.join(str(study.baselines_dir), name, filename)
 
 
 def run_config(run) -> dict:
