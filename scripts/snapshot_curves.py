@@ -89,7 +89,7 @@ def run_state(records: list[dict], evals, budget: int | None) -> str:
             + ", ".join(short))
 
 
-def write_table(data, methods, args, spec) -> Path:
+def write_table(data, methods, args, spec, suffix: str) -> Path:
     """<out>-table.md: the final test return per method (mean ± SEM over its seeds), as the
     pipeline's `final` tables, with where each run stands under it."""
     from analysis import stats, tables
@@ -103,7 +103,7 @@ def write_table(data, methods, args, spec) -> Path:
     notes = [stats.final_definition(fraction), "Cells: mean ± SEM over the seeds that have runs; "
              "best mean per row in bold; methods with no runs are left out.",
              f"Each run's last evaluation step: {reached}.", spec.footnote + "."]
-    table = tables.build_table(summary, title=args.title or f"Final test return, {args.task} (runs in progress)",
+    table = tables.build_table(summary, title=args.title or f"Final test return, {args.task}{suffix}",
                                methods=[m for m in methods if m in set(finals["method"])],
                                tasks=[args.task], reference_columns=False, notes=notes,
                                pretrained=spec.pretrained, finals=finals)
@@ -164,7 +164,9 @@ def main(argv=None) -> int:
               f"{args.runs}; the figure leaves {'it' if len(missing) == 1 else 'them'} out", file=sys.stderr)
     data = load_runs(records)
     state = run_state(records, data.evals, args.budget)
-    spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task} (runs in progress)",
+    # the default titles say "in progress" only while some run stops short (run_state)
+    suffix = "" if state.startswith("every run") else " (runs in progress)"
+    spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task}{suffix}",
                               methods=methods, tasks=[args.task], reference=references,
                               pretrained=pretrained,
                               footnote=f"snapshot of {args.runs}"
@@ -179,14 +181,14 @@ def main(argv=None) -> int:
         ours, peer = pair
         rows = peer_check.compare(data.evals, ours, peer, [args.task], budget=args.budget, metrics=data.metrics)
         text = peer_check.to_markdown(
-            rows, title=f"Peer check, {args.task} (runs in progress)", ours=ours, peer=peer,
+            rows, title=f"Peer check, {args.task}{suffix}", ours=ours, peer=peer,
             tasks=[args.task], notes=peer_check.notes(records, ours, peer, peer_check.DEFAULT_AFTER,
                                                       args.budget, f"snapshot of {args.runs}: {state}"))
         path = Path(f"{args.out}-peer-check.md")
         atomic_write_text(path, text)
         print(path)
     if args.table:
-        print(write_table(data, methods, args, spec))
+        print(write_table(data, methods, args, spec, suffix))
     if args.copy_evals:
         for r in records:
             dst = args.copy_evals / Path(r["dir"]).relative_to(args.runs)

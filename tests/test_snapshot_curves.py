@@ -84,6 +84,7 @@ def test_snapshot_table_of_runs_in_progress_read_up_to_a_budget(tmp_path):
     # the footnote names the runs that stop short of the budget, not the ones without `done`
     # (dreamer seed 0 here: a copy of a run that got there has none)
     assert f"every run to {budget:,} env steps" in table
+    assert table.splitlines()[0] == "# Final test return, dmc/cartpole-swingup"   # not "in progress"
     for seed, done in ((1, False), (2, True)):        # stopped early; finished at a smaller budget
         run = runs / "dmc-cartpole-swingup" / "sd-gt" / f"seed{seed}"
         rows = (run / "eval.jsonl").read_text().splitlines()
@@ -98,6 +99,7 @@ def test_snapshot_table_of_runs_in_progress_read_up_to_a_budget(tmp_path):
     table = Path(f"{out}-table.md").read_text()
     assert (f"short of {budget:,} env steps: sd-gt seed 1 to 5,000, sd-gt seed 2 to 5,000 (finished)."
             in table.replace("\n", " ")), table
+    assert table.splitlines()[0] == "# Final test return, dmc/cartpole-swingup (runs in progress)"
     assert "TIA" not in table.split("\n\n")[1]                                  # no runs: no column
     wrong = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(runs), "--task", "dmc/cartpole-swingup",
                             "--methods", "dreamer", "--out", str(out), "--budget", "0"],
