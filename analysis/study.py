@@ -109,6 +109,24 @@ class Study:
         return {m: b for m, b in method_owners(None, self.baselines_dir).items()
                 if b.name not in self.baselines}
 
+    def trains_distracted(self, method: str) -> bool:
+        """Whether a run of `method` trains on the distracted env: a core method by its row
+        of configs/methods.yaml (METHOD@SPEC by its METHOD), a baseline's by its folder's
+        baseline.yaml (sd.baselines.BaselineMethod.distracted)."""
+        from sd.methods import load_method, method_names, split_method
+        if split_method(method)[0] in method_names():
+            return load_method(method).distracted
+        return self.baseline_methods()[method].methods[method].distracted
+
+    def train_config(self, run: StudyRun) -> dict:
+        """A run's settings as `sd train --config` reads them, i.e. its run.yaml
+        (RunSettings.train_config): the one place the study's settings become the training
+        config. The study's videos are left out when unset (run.yaml as before the key
+        existed) and for clean-env runs, which draw no video: their finished folders stay
+        valid whatever the videos."""
+        videos = self.config.get("videos") if self.trains_distracted(run.method) else None
+        return run.settings.train_config(run.task, run.method, run.seed, videos=videos)
+
     def run_settings(self, experiment: str) -> RunSettings:
         """An experiment's budget: the study's `run:` with the experiment's own over it."""
         return _run_settings(self.config, experiment)

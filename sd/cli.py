@@ -16,7 +16,7 @@ from sd.errors import exit_code, unknown
 
 # Modules that expose `register(sub, bench)`: `sub` is the top-level subparsers action,
 # `bench` the subparsers of `sd bench`. A module that is absent is skipped.
-_MODULES = ("sd.envs.cli", "sd.agent.cli", "sd.masks.cli", "analysis.status")
+_MODULES = ("sd.envs.cli", "sd.agent.cli", "sd.masks.cli", "analysis.status", "analysis.restore")
 
 
 def _list(args) -> int:

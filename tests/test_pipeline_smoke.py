@@ -3,7 +3,8 @@
 - from finished runs (the hand-made logs of tests/data/runs): tables and figures come out
   of Snakemake with the numbers the logs were made with, and `--report` renders them;
 - the smoke profile for real: mask examples, mask fit, training, a baseline, every table
-  and figure kind, the report (of the tables after the main job, then `make report`'s);
+  and figure kind, the report (of the tables after the main job, then `make report`'s),
+  and its runs restored from their small files (`sd restore`) into a fresh folder;
   a few minutes on 2 idle cores (the timeout, a guard against hangs only, is
   SD_TEST_LONG_TIMEOUT: see tests/conftest.py).
 """
@@ -19,6 +20,8 @@ import yaml
 
 from analysis import labels
 from analysis.study import load_study
+from sd.agent import rundir
+from sd.cli import main as cli_main
 from test_report import make_report_args
 
 REPO = Path(__file__).resolve().parent.parent
@@ -116,6 +119,25 @@ def test_smoke_profile_end_to_end(tmp_path, long_timeout):
     assert all(f"{n}.png" in report for n in study.figures)
     tables_only = (results / "report-tables.html").read_text()
     assert "final-dmc.html" in tables_only and "dmc-curves.png" not in tables_only
+
+    # the committed small files of every run (docs/results/ keeps no more) restore into a
+    # fresh folder that has the fitted mask models: Snakemake then trains and fits nothing,
+    # and draws the same table from them
+    committed, fresh = tmp_path / "committed", tmp_path / "fresh"
+    for run in study.runs.values():
+        rel = Path(run.dir).relative_to(Path(study.results) / "runs")
+        (committed / rel).mkdir(parents=True)
+        for name in rundir.SMALL_FILES:
+            if (tmp_path / run.dir / name).exists():
+                shutil.copy2(tmp_path / run.dir / name, committed / rel / name)
+    shutil.copytree(results / "masks", fresh / study.results / "masks")
+    assert cli_main(["restore", "--profile", "smoke", str(committed), "--root", str(fresh)]) == 0
+    assert all((fresh / run.dir / "done").is_file() for run in study.runs.values())
+    plan = snakemake(fresh, "-n", "all", "--config", "profile=smoke")
+    assert not [r for r in ("rule train:", "rule baseline_", "rule fit_", "rule collect_") if r in plan], plan[-3000:]
+    snakemake(fresh, "-j2", f"{study.results}/tables/final-dmc.csv", "--config", "profile=smoke")
+    assert ((fresh / study.results / "tables/final-dmc.csv").read_text()
+            == (results / "tables/final-dmc.csv").read_text())
 
     # a finished run survives a change of the study that reruns it (Snakemake keeps its
     # update() `done`): another config is refused in one line and `done` restored, a

@@ -93,23 +93,9 @@ def baseline_file(name, filename) -> str:
 
 
 def run_config(run) -> dict:
-    """A run's settings as `sd train --config` reads them (RunSettings.train_config): the
-    one place the study's run settings become the training config (flags stay for people
-    at the shell). The study's videos are left out when unset (run.yaml as before the key
-    existed) and for clean-env runs, which draw no video: their finished folders stay valid
-    whatever the videos."""
-    videos = study.config.get("videos") if trains_distracted(run.method) else None
-    return run.settings.train_config(run.task, run.method, run.seed, videos=videos)
-
-
-def trains_distracted(method: str) -> bool:
-    """Whether a run of `method` trains on the distracted env: a core method by its row of
-    configs/methods.yaml (METHOD@SPEC by its METHOD), a baseline's by its folder's
-    baseline.yaml (sd.baselines.BaselineMethod.distracted)."""
-    from sd.methods import load_method, split_method
-    if split_method(method)[0] in method_names():
-        return load_method(method).distracted
-    return study.baseline_methods()[method].methods[method].distracted
+    """A run's settings as `sd train --config` reads them (Study.train_config; flags stay
+    for people at the shell)."""
+    return study.train_config(run)
 
 
 def videos_flag() -> str:
