@@ -6,19 +6,24 @@ figures from them without training them again (`snakemake -j2 tables figures
 
 A run is restored only when its folder shows it is the run the study asks for:
 - its config.yaml equals the config the study would train (Study.train_config resolved as
-  `sd train` resolves it), up to the keys a resume may change (sd.agent.config
+  `sd train` resolves it; for a baseline on the DreamerV3 core, with the hyperparameters
+  and loss scales its `build` fills in), up to the keys a resume may change (sd.agent.config
   RESUMABLE_CHANGES) and the step budget: a longer run restores, since the analysis reads a
-  run only up to the study's budget and the evaluations before it do not depend on it;
+  run only up to the study's budget and the evaluations before it do not depend on it (and
+  `sd train` reuses such a folder: rundir.check_reusable). A baseline with a config layout of
+  its own (TD-MPC2, a policy such as random) is compared on the keys the study sets that it
+  records, its task and seed always;
 - its eval.jsonl parses and reaches the study's budget;
 - for a run on a fitted mask model, that model is in the study's folder already, and is
   the fit the run was trained on (model.json's digest, RunConfig.mask_model_digest): the
-  pipeline would otherwise fit it and retrain the run.
-A baseline fills in its own hyperparameters (`baseline.*`, loss scales of its own terms) when
-it trains, so for a baseline's run only the keys the study sets are compared there.
+  pipeline would otherwise fit it and retrain the run. A new fit is another model (its
+  model.json records the fit's time), so such a run restores only beside its own fit.
+Where several sources hold a run, the first that passes is restored.
 
-The small files are what is restored: no checkpoint, replay or qualitative frames, so a
-restored run cannot be extended to a longer budget (`sd train` refuses it in one line), and
-a qualitative figure of it says it has no frames.
+The small files are what is restored: no checkpoint, replay or qualitative frames. So a
+qualitative figure of a restored run says it has no frames. And Snakemake has no record of
+how a restored folder was made, so a later change of the study's settings does not rerun it
+(`sd status` shows a raised budget as "to extend"): delete the folder to train it.
 
 Nothing is overwritten: a run folder that exists already (finished, or started) is left as
 it is and reported. Each restored folder is written beside its place and renamed into it,
@@ -42,9 +47,10 @@ from sd.agent.config import RESUMABLE_CHANGES, config_differences, config_from_v
 from sd.atomic import atomic_write_text
 from sd.errors import UserError
 
-# keys a restored run may differ in from the study's config: what a resume may change, the
-# step budget (read up to the study's), and the mask model's path (its digest is checked)
-_IGNORED = RESUMABLE_CHANGES | {"mask_model", "mask_model_digest"}
+# keys a restored run may differ in from the study's config: what a resume may change and
+# the step budget (a longer run: read up to the study's; `sd train` reuses it too,
+# rundir.check_reusable). A fitted mask model's path is checked by its digest instead.
+_IGNORED = RESUMABLE_CHANGES | {"mask_model_digest"}
 
 
 @dataclass
@@ -55,24 +61,53 @@ class Outcome:
     source: str = ""
 
 
-def expected_config(study, run) -> dict:
-    """The resolved config `sd train` would give this study run (a plain dict)."""
+def expected_config(study, run) -> dict | None:
+    """The resolved config `sd train` would record for this study run, as a plain dict: the
+    suite's own methods, and a baseline on its core with the hyperparameters and loss scales
+    its `build` fills in. None for a baseline with its own training or none (TD-MPC2, a
+    policy): its config.yaml has its own layout."""
     values = study.train_config(run)
-    return to_dict(config_from_values(values, values.get("size", "s")))
+    cfg = config_from_values(values, values.get("size", "s"))
+    if run.baseline:
+        from sd.baselines import core_names
+        owner = study.baseline_methods()[run.method]
+        if owner.name not in core_names(study.baselines_dir):
+            return None
+        from sd.agent.core_baselines import build_core_baseline, load_core_baseline
+        name, hyper_cls, build = load_core_baseline(owner.name, study.baselines_dir)
+        build_core_baseline(name, hyper_cls, build, cfg)       # fills cfg.baseline, loss scales
+    return to_dict(cfg)
 
 
 def config_mismatch(study, run, recorded: dict) -> str:
     """'key: recorded -> study; ...' for the keys where a run's recorded config is not the
-    study's (ignoring _IGNORED; for a baseline, its own filled-in hyperparameters), '' when
-    it is the study's."""
+    study's, '' when it is the study's. A full config is compared key by key (ignoring
+    _IGNORED, and the mask model's path when the run has a fitted one: its digest is checked);
+    a baseline with its own config layout on the keys the study sets that it records (a
+    policy records no train_ratio, say), the task and seed always."""
     expected = expected_config(study, run)
-    keys = config_differences(recorded, expected, ignore=_IGNORED)
-    if run.baseline:
-        asked = set(flatten(study.train_config(run)))
-        keys = [k for k in keys if k in asked
-                or not (k.startswith("baseline.") or k == "agent.loss_scales")]
+    ignore = _IGNORED | ({"mask_model"} if run.mask_model_dir else set())
+    if expected is not None:
+        keys = config_differences(recorded, expected, ignore=ignore)
+    else:
+        expected = flatten(study.train_config(run))
+        have = flatten(recorded)
+        keys = [k for k in expected if k not in ignore and (k in have or k in ("task", "seed"))
+                and have.get(k, "<missing>") != expected[k]]
     a, b = flatten(recorded), flatten(expected)
     return "; ".join(f"{k}: {a.get(k, '<missing>')!r} -> {b.get(k, '<missing>')!r}" for k in keys[:6])
+
+
+def _eval_steps(src: Path) -> list[int] | str:
+    """The evaluation steps of a source's eval.jsonl, or why it cannot be read."""
+    try:
+        rows = rundir.read_jsonl(src / rundir.EVALS, need=("step", "return_mean"))
+        steps = [r["step"] for r in rows]
+        if not all(isinstance(x, int) and not isinstance(x, bool) for x in steps):
+            return f"{rundir.EVALS}: a `step` that is not a whole number"
+        return steps
+    except (OSError, ValueError) as exc:
+        return f"{rundir.EVALS}: {exc}"
 
 
 def check_source(study, run, src: Path, root: Path) -> str:
@@ -85,22 +120,24 @@ def check_source(study, run, src: Path, root: Path) -> str:
     shown = config_mismatch(study, run, recorded)
     if shown:
         return f"another config than the study's ({shown})"
-    try:
-        evals = rundir.read_jsonl(src / rundir.EVALS, need=("step", "return_mean"))
-    except (OSError, ValueError) as exc:
-        return f"{rundir.EVALS}: {exc}"
-    last = max((int(r["step"]) for r in evals), default=None)
-    if last is None or last < run.settings.steps:
-        return (f"its evaluations stop at {last:,} env steps, short of the study's "
-                f"{run.settings.steps:,}" if last is not None else f"{rundir.EVALS} is empty")
+    steps = _eval_steps(src)
+    if isinstance(steps, str):
+        return steps
+    if not steps:
+        return f"{rundir.EVALS} is empty"
+    if max(steps) < run.settings.steps:
+        return (f"its evaluations stop at {max(steps):,} env steps, short of the study's "
+                f"{run.settings.steps:,}")
     if run.mask_model_dir:
         from sd.masks.base import model_digest
         model = root / run.mask_model_dir
+        had = recorded.get("mask_model_digest")
         if not (model / "model.json").exists():
-            return (f"its mask model {run.mask_model_dir} is not fitted here: fit it first "
-                    f"(snakemake -j2 {run.mask_model_dir}/model.json --config profile={study.profile}), "
-                    f"else the pipeline would fit it and train the run again")
-        have, had = model_digest(model), recorded.get("mask_model_digest")
+            return (f"its mask model {run.mask_model_dir} (the fit with model.json digest {had}) "
+                    f"is not here: a run on a fitted mask model restores only beside the fit it "
+                    f"was trained on (a new fit is another model: its model.json records the "
+                    f"fit's time), else the pipeline would fit one and train the run again")
+        have = model_digest(model)
         if had != have:
             return (f"trained on another fit of {run.mask_model_dir} (digest {had}, the fitted "
                     f"one here {have}): its masks are not this model's")
@@ -122,6 +159,9 @@ def restore_run(study, run, src: Path, dest: Path) -> None:
                "steps": int(last["step"]), "evals": len(evals),
                "final_return_mean": last["return_mean"], "restored_from": str(src.resolve())}
     atomic_write_text(tmp / rundir.DONE, json.dumps(summary, indent=1))
+    if dest.exists():                    # made meanwhile (a pipeline started on it): keep it
+        shutil.rmtree(tmp)
+        raise UserError(f"{dest} appeared while it was being restored; left as it is")
     tmp.rename(dest)
 
 
@@ -138,22 +178,26 @@ def restore(study, sources: list[Path], root: Path = Path("."), dry_run: bool = 
         if not found:
             outcomes.append(Outcome(run.dir, "not found"))
             continue
-        src = found[0]
         if dest.exists():
             state = "already there" if (dest / rundir.DONE).exists() else "refused"
             detail = ("" if state == "already there" else
                       "its folder holds a run that is not finished (a started or stopped run): "
                       "not overwritten")
-            outcomes.append(Outcome(run.dir, state, detail, str(src)))
+            outcomes.append(Outcome(run.dir, state, detail, str(found[0])))
             continue
-        why = check_source(study, run, src, root)
-        if why:
-            outcomes.append(Outcome(run.dir, "refused", why, str(src)))
+        refusals = []
+        for src in found:                # the first source that passes is restored
+            why = check_source(study, run, src, root)
+            if not why:
+                break
+            refusals.append(f"{src}: {why}")
+        else:
+            outcomes.append(Outcome(run.dir, "refused", "; ".join(refusals), str(found[0])))
             continue
         if not dry_run:
             restore_run(study, run, src, dest)
         outcomes.append(Outcome(run.dir, "would restore" if dry_run else "restored",
-                                f"from {src}" + (f" (and {len(found) - 1} other source(s))" if len(found) > 1 else ""),
+                                f"from {src}" + (f" (refused: {'; '.join(refusals)})" if refusals else ""),
                                 str(src)))
     strays = [str(folder) for s in sources for *_, folder in paths.run_dirs(s, rundir.EVALS)
               if folder not in used]
@@ -174,8 +218,8 @@ def format_report(outcomes, strays) -> str:
         lines.append(f"source folders that are none of the study's runs ({len(strays)}, left "
                      f"alone): " + ", ".join(strays))
     if any(o.state in ("restored", "would restore") for o in outcomes):
-        lines.append("(a restored run holds no checkpoint, replay or qual/ frames: it cannot be "
-                     "extended to a longer budget, and a qualitative figure of it says it has no frames)")
+        lines.append("(a restored run holds no checkpoint, replay or qual/ frames, and Snakemake "
+                     "does not rerun it when the study changes: delete its folder to train it)")
     counts = {s: sum(o.state == s for o in outcomes) for s in order}
     lines.append(", ".join(f"{n} {s}" for s, n in counts.items() if n) + f" of {len(outcomes)} runs")
     return "\n".join(lines)

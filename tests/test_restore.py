@@ -2,44 +2,65 @@
 when they show they are the study's runs; nothing overwritten, nothing half-made, every
 run and source folder accounted for. (The smoke pipeline test restores real runs and
 checks that Snakemake then trains nothing and draws the same table.)"""
+import hashlib
 import json
 from pathlib import Path
 
 import pytest
 import yaml
 
-from analysis.restore import restore
+from analysis.restore import expected_config, restore
 from analysis.study import load_study
+from sd.agent import rundir
 from sd.agent.config import make_config, to_dict
 from sd.cli import main
 
 STUDY = load_study({"profile": "smoke"})
 DREAMER = STUDY.runs[("dmc/cartpole-swingup", "dreamer", 0)]
 SD_APPROX = STUDY.runs[("dmc/cartpole-swingup", "sd-approx@segformer-2", 0)]
+RANDOM = STUDY.runs[("dmc/cartpole-swingup", "random", 0)]
+DREAMERPRO = STUDY.runs[("dmc/cartpole-swingup", "dreamerpro", 0)]
+SMOKE_RUN = yaml.safe_load((Path(__file__).resolve().parent.parent / "configs/study/smoke.yaml")
+                           .read_text())["run"]
 
 
-def committed(src_root: Path, run, *, steps=None, config_changes=None, last_eval=None,
-              config=True) -> Path:
+def smoke_run_yaml(run) -> dict:
+    """The run.yaml the smoke profile's `run:` block gives a run, written out here from the
+    profile file (its `set:` keys at the top level), not by the study loader."""
+    values = {"task": run.task, "method": run.method, "seed": run.seed}
+    values.update({k: v for k, v in SMOKE_RUN.items() if k != "set"})
+    values.update(SMOKE_RUN["set"])
+    return values
+
+
+def source_folder(src_root: Path, run) -> Path:
+    folder = src_root / Path(run.dir).relative_to(Path(STUDY.results) / "runs")
+    folder.mkdir(parents=True)
+    return folder
+
+
+def write_evals(folder: Path, last: int, step=lambda s: s) -> None:
+    (folder / "eval.jsonl").write_text("".join(json.dumps({"step": step(s), "return_mean": s / 100})
+                                               + "\n" for s in range(0, last + 1, 100)))
+
+
+def committed(src_root: Path, run, *, config_changes=None, last_eval=None, config=True,
+              digest="0123456789abcdef") -> Path:
     """A run folder as docs/results keeps it: config.yaml as `sd train` resolves the run's
     run.yaml (make_config), with method_spec beside it as a run writes it; eval.jsonl every
     100 env steps up to `last_eval`; a metrics row."""
-    folder = src_root / Path(run.dir).relative_to(Path(STUDY.results) / "runs")
-    folder.mkdir(parents=True)
+    folder = source_folder(src_root, run)
     run_yaml = folder.parent / f"{folder.name}.run.yaml"
-    run_yaml.write_text(yaml.safe_dump(STUDY.train_config(run)))
+    run_yaml.write_text(yaml.safe_dump(smoke_run_yaml(run)))
     cfg = to_dict(make_config(config_file=str(run_yaml)))
     run_yaml.unlink()
-    if steps is not None:
-        cfg["steps"] = steps
     for key, value in (config_changes or {}).items():
         cfg[key] = value
     if run.mask_model_dir:
-        cfg["mask_model"], cfg["mask_model_digest"] = run.mask_model_dir, "0123456789abcdef"
+        cfg["mask_model"], cfg["mask_model_digest"] = run.mask_model_dir, digest
     if config:
         (folder / "config.yaml").write_text(yaml.safe_dump({**cfg, "method_spec": {"name": run.method}}))
-    last = run.settings.steps if last_eval is None else last_eval
-    (folder / "eval.jsonl").write_text("".join(json.dumps({"step": s, "return_mean": s / 100})
-                                               + "\n" for s in range(0, last + 1, 100)))
+    write_evals(folder, run.settings.steps if last_eval is None else last_eval)
     (folder / "metrics.jsonl").write_text(json.dumps({"step": 100, "fps": 9.0}) + "\n")
     return folder
 
@@ -62,7 +83,7 @@ def test_a_run_of_the_studys_config_is_restored_with_run_yaml_and_done(tmp_path)
     for name in ("eval.jsonl", "metrics.jsonl", "config.yaml"):
         assert (dest / name).read_bytes() == (folder / name).read_bytes()
     done = json.loads((dest / "done").read_text())
-    assert done["restored_from"] == str(folder) and done["steps"] == 400 and done["evals"] == 5
+    assert done["restored_from"] == str(folder.resolve()) and done["steps"] == 400 and done["evals"] == 5
     assert done["final_return_mean"] == 4.0
     assert yaml.safe_load((dest / "run.yaml").read_text())["steps"] == 400
     assert not list(dest.parent.glob("*.restoring"))               # renamed into place
@@ -75,16 +96,62 @@ def test_a_run_of_the_studys_config_is_restored_with_run_yaml_and_done(tmp_path)
     assert outcome(again, DREAMER).state == "already there"
 
 
-def test_a_longer_run_restores_and_a_resumable_change_does_not_matter(tmp_path):
-    committed(tmp_path / "src", DREAMER, steps=800, last_eval=800, config_changes={"ckpt_every": 50})
+def test_a_longer_run_restores_and_sd_train_then_reuses_it(tmp_path):
+    committed(tmp_path / "src", DREAMER, last_eval=800, config_changes={"steps": 800, "ckpt_every": 50})
     outcomes, _ = restore(STUDY, [tmp_path / "src"], tmp_path)
     assert outcome(outcomes, DREAMER).state == "restored"
+    run_yaml = tmp_path / DREAMER.dir / "run.yaml"          # what the pipeline's rerun would ask
+    rundir.check_reusable(tmp_path / DREAMER.dir, make_config(config_file=str(run_yaml)))
+
+
+def test_the_first_source_that_passes_is_restored_and_a_leftover_temp_folder_is_replaced(tmp_path, monkeypatch):
+    committed(tmp_path / "a", DREAMER, config=False)
+    good = committed(tmp_path / "b", DREAMER)
+    leftover = (tmp_path / DREAMER.dir).with_name("seed0.restoring")   # an interrupted restore
+    leftover.mkdir(parents=True)
+    (leftover / "eval.jsonl").write_text("junk\n")
+    monkeypatch.chdir(tmp_path)
+    outcomes, _ = restore(STUDY, [Path("a"), Path("b")], Path("."))
+    found = outcome(outcomes, DREAMER)
+    assert found.state == "restored" and "a/dmc-cartpole-swingup/dreamer/seed0: no config.yaml" in found.detail
+    assert json.loads((tmp_path / DREAMER.dir / "done").read_text())["restored_from"] == str(good.resolve())
+    assert (tmp_path / DREAMER.dir / "eval.jsonl").read_bytes() == (good / "eval.jsonl").read_bytes()
+    assert not leftover.exists()
+
+
+def test_a_policy_baseline_is_compared_on_the_keys_it_records(tmp_path):
+    # the layout of sd.agent.policy_baseline's config.yaml: its flags, no training settings
+    recorded = {"baseline": "random", "task": RANDOM.task, "seed": 0, "steps": 400, "eval_every": 200,
+                "eval_episodes": 2, "render_quality": "fast", "videos": None, "episode_limit": 100,
+                "out": "elsewhere"}
+    for root, changes, state in (("ok", {}, "restored"), ("other", {"eval_episodes": 3}, "refused"),
+                                 ("seed", {"seed": 1}, "refused")):
+        folder = source_folder(tmp_path / root, RANDOM)
+        (folder / "config.yaml").write_text(yaml.safe_dump({**recorded, **changes}))
+        write_evals(folder, 400)
+        outcomes, _ = restore(STUDY, [tmp_path / root], tmp_path / f"dest-{root}")
+        found = outcome(outcomes, RANDOM)
+        assert found.state == state, found.detail
+    assert "eval_episodes: 3 -> 2" in outcome(restore(STUDY, [tmp_path / "other"], tmp_path / "x")[0], RANDOM).detail
+
+
+def test_a_core_baselines_own_hyperparameters_are_compared(tmp_path):
+    # its config as the baseline records it (every hyperparameter filled in), one changed
+    folder = source_folder(tmp_path / "src", DREAMERPRO)
+    cfg = expected_config(STUDY, DREAMERPRO)
+    assert cfg["baseline"]["prototypes"] != 7
+    cfg["baseline"]["prototypes"] = 7
+    (folder / "config.yaml").write_text(yaml.safe_dump(cfg))
+    write_evals(folder, 400)
+    found = outcome(restore(STUDY, [tmp_path / "src"], tmp_path)[0], DREAMERPRO)
+    assert found.state == "refused" and "baseline.prototypes: 7 -> " in found.detail, found.detail
 
 
 @pytest.mark.parametrize("kwargs, says", [
     (dict(config_changes={"train_ratio": 32.0}), "another config than the study's (train_ratio: 32.0 -> "),
     (dict(last_eval=200), "its evaluations stop at 200 env steps, short of the study's 400"),
     (dict(config=False), "no config.yaml"),
+    (dict(config_changes={"mask_model": "some/model"}), "mask_model: 'some/model' -> None"),
 ])
 def test_a_run_that_is_not_the_studys_is_refused(tmp_path, kwargs, says):
     committed(tmp_path / "src", DREAMER, **kwargs)
@@ -112,7 +179,7 @@ def test_a_started_run_is_not_overwritten_and_a_dry_run_writes_nothing(tmp_path)
 def test_a_mask_model_run_needs_the_fit_it_was_trained_on(tmp_path):
     committed(tmp_path / "src", SD_APPROX)
     outcomes, _ = restore(STUDY, [tmp_path / "src"], tmp_path)
-    assert "is not fitted here: fit it first" in outcome(outcomes, SD_APPROX).detail
+    assert "(the fit with model.json digest 0123456789abcdef) is not here" in outcome(outcomes, SD_APPROX).detail
     model = tmp_path / SD_APPROX.mask_model_dir
     model.mkdir(parents=True)
     (model / "model.json").write_text(json.dumps({"name": "segformer-2", "kind": "segformer"}))
@@ -120,6 +187,18 @@ def test_a_mask_model_run_needs_the_fit_it_was_trained_on(tmp_path):
     found = outcome(outcomes, SD_APPROX)
     assert found.state == "refused" and "trained on another fit" in found.detail, found.detail
     assert "digest 0123456789abcdef" in found.detail
+    # the fit it was trained on: model.json's digest (a SHA-1 prefix) is the one it recorded
+    digest = hashlib.sha1((model / "model.json").read_bytes()).hexdigest()[:16]
+    committed(tmp_path / "src2", SD_APPROX, digest=digest)
+    outcomes, _ = restore(STUDY, [tmp_path / "src2"], tmp_path)
+    assert outcome(outcomes, SD_APPROX).state == "restored"
+
+
+def test_an_evaluation_log_with_a_bad_step_is_refused_in_a_line(tmp_path):
+    folder = committed(tmp_path / "src", DREAMER)
+    write_evals(folder, 400, step=lambda s: None if s == 200 else s)
+    found = outcome(restore(STUDY, [tmp_path / "src"], tmp_path)[0], DREAMER)
+    assert found.state == "refused" and "not a whole number" in found.detail
 
 
 def test_the_command_reports_in_lines_and_a_missing_source_is_one_line(tmp_path, capsys):

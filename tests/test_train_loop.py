@@ -93,6 +93,9 @@ def test_run_folder_contract_and_noop_rerun(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "finished run of another config" in err and "steps: 300 -> 600" in err
     assert (out / "metrics.jsonl").read_bytes() == before
+    # ... while a shorter budget reuses it: its evaluations up to there are that budget's
+    assert main(train_args(out, steps=200, method="dreamer-star", extra=["--eval-every", "200"])) == 0
+    assert (out / "metrics.jsonl").read_bytes() == before and json.loads((out / "done").read_text())["steps"] == 300
 
 
 def _run_until_killed(argv, out, kill_at, timeout):

@@ -107,13 +107,17 @@ def extendable(out: Path, cfg, done_steps: int) -> bool:
 
 
 def check_reusable(out: Path, cfg) -> None:
-    """A finished run is reused only by the config that made it (the step budget included):
-    asking a folder that holds a finished 3,000-step run for 24,000 steps (or another size,
-    method, ...) is a UserError, never a silent reuse of the old numbers."""
+    """A finished run is reused only by the config that made it: asking a folder that holds
+    a finished 3,000-step run for 24,000 steps (or another size, method, ...) is a UserError,
+    never a silent reuse of the old numbers. A longer run is reused at a shorter budget: its
+    evaluations up to that budget are the numbers a run of it would give (nothing before an
+    evaluation depends on the budget), and the analysis reads a run only up to its study's
+    budget (a learn-check run copied into a shorter study; `sd restore`)."""
     old = recorded_config(out)
     if old is None:
         return                                   # an older layout: nothing to compare
-    shown = config_changes(old, to_dict(cfg), ignore=RESUMABLE_CHANGES - {"steps"})
+    longer = isinstance(old.get("steps"), int) and old["steps"] >= cfg.steps
+    shown = config_changes(old, to_dict(cfg), ignore=RESUMABLE_CHANGES - ({"steps"} if not longer else set()))
     if shown:
         raise UserError(f"{out} holds a finished run of another config ({shown}); "
                         f"use another --out or delete {out} to run it again")
