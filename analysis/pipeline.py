@@ -50,7 +50,7 @@ def make_table(params: dict, out: dict):
     table = tables.build_table(summary, title=spec.title, methods=params["methods"],
                                tasks=params["tasks"], reference_columns=spec.reference,
                                notes=notes, pretrained=pretrained, finals=finals,
-                               reference_mask=spec.reference_mask)
+                               reference_mask=spec.reference_mask, score=spec.score)
     _write_formats(out, md=tables.to_markdown(table), tex=tables.to_latex(table),
                    html=tables.to_html(table), csv=tables.to_frame(table))
     return table

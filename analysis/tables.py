@@ -44,6 +44,7 @@ class Table:
     columns: list[Column]
     cells: dict = field(default_factory=dict)   # (task, Column) -> dict of numbers
     notes: list[str] = field(default_factory=list)
+    score: str = "return"                        # what the cells are: return | success (rate)
 
     def best(self, task: str, column: Column, stat: str = "mean") -> bool:
         """Whether `column` has the highest `stat` of its row among columns of its source."""
@@ -73,7 +74,7 @@ def paper_method(method: str, reference_mask: str | None) -> str:
 
 def build_table(summary: pd.DataFrame, *, title: str, methods, tasks, reference_columns: bool,
                 notes=(), pretrained=(), finals: pd.DataFrame | None = None,
-                reference_mask: str | None = None) -> Table:
+                reference_mask: str | None = None, score: str = "return") -> Table:
     """summary: stats.summarize output (task, method, n_seeds, mean, sem, iqm, ...);
     pretrained: the study's mask models with pretrained weights (the rest are labelled
     offline, analysis.labels); finals (stats.final_scores: one row per run): each seed's
@@ -83,7 +84,7 @@ def build_table(summary: pd.DataFrame, *, title: str, methods, tasks, reference_
     if reference_columns:
         papers = dict.fromkeys(paper_method(m, reference_mask) for m in methods)
         columns += [Column(m, "paper", pretrained) for m in papers if m in reference.paper_methods()]
-    table = Table(title=title, tasks=list(tasks), columns=columns, notes=list(notes))
+    table = Table(title=title, tasks=list(tasks), columns=columns, notes=list(notes), score=score)
     by_key = {(r.task, r.method): r._asdict() for r in summary.itertuples(index=False)}
     seeds: dict = {}
     if finals is not None:
@@ -173,7 +174,20 @@ def _iqm_columns(table: Table) -> list[Column]:
     return [c for c in table.columns if c.source == "ours"]
 
 
-SEEDS_HEADING = "Each seed's final return (seed: return):"
+def _score_name(score: str) -> str:
+    return "return" if score == "return" else "success rate"
+
+
+def seeds_heading(score: str = "return") -> str:
+    """The heading of the block of each seed's final score."""
+    return f"Each seed's final {_score_name(score)} (seed: {_score_name(score)}):"
+
+
+def iqm_heading(score: str = "return") -> str:
+    return f"IQM [95% CI] of the final {_score_name(score)} over seeds:"
+
+
+SEEDS_HEADING = seeds_heading()
 
 
 def _has_seeds(table: Table) -> bool:
@@ -191,11 +205,11 @@ def to_markdown(table: Table) -> str:
     bold = lambda t: f"**{t}**"  # noqa: E731
     out = [f"# {table.title}", "",
            md(["Task", *[c.label for c in table.columns]], _grid(table, "mean", fmt_mean_sem, bold)),
-           "", "IQM [95% CI] of the final return over seeds:", "",
+           "", iqm_heading(table.score), "",
            md(["Task", *[c.label for c in _iqm_columns(table)]], _grid(table, "iqm", fmt_iqm, bold)),
            ""]
     if _has_seeds(table):
-        out += [SEEDS_HEADING, "",
+        out += [seeds_heading(table.score), "",
                 md(["Task", *[c.label for c in _iqm_columns(table)]], _grid(table, "seeds", fmt_seeds, bold)),
                 ""]
     out += [f"- {note}" for note in table.notes]
@@ -220,13 +234,13 @@ def to_latex(table: Table) -> str:
     seeds = []
     if _has_seeds(table):
         seed_rows = [[esc(r[0]), *r[1:]] for r in _grid(table, "seeds", fmt_seeds, bold)]
-        seeds = [r"\par\medskip", rf"{esc(SEEDS_HEADING)}\par\smallskip",
+        seeds = [r"\par\medskip", rf"{esc(seeds_heading(table.score))}\par\smallskip",
                  tex(["Task", *[c.label_tex for c in _iqm_columns(table)]], seed_rows)]
     notes = r" \\ ".join(esc(n).replace("±", r"$\pm$").replace(">=", r"$\geq$") for n in table.notes)
     return "\n".join([
         r"\begin{table}[t]", r"\centering", rf"\caption{{{esc(table.title)}}}",
         tex(["Task", *[c.label_tex for c in table.columns]], mean_rows),
-        r"\par\medskip", r"IQM [95\% CI] of the final return over seeds\par\smallskip",
+        r"\par\medskip", esc(iqm_heading(table.score)).rstrip(":") + r"\par\smallskip",
         tex(["Task", *[c.label_tex for c in _iqm_columns(table)]], iqm_rows), *seeds,
         r"\par\smallskip", rf"{{\footnotesize {notes}\par}}", r"\end{table}", ""])
 
@@ -259,7 +273,7 @@ def to_html(table: Table) -> str:
     iqm_rows = _grid(table, "iqm", fmt_iqm, bold, escape=html.escape)
     seeds = ""
     if _has_seeds(table):
-        seeds = (f"<p>{html.escape(SEEDS_HEADING)}</p>"
+        seeds = (f"<p>{html.escape(seeds_heading(table.score))}</p>"
                  + grid(["Task", *[c.label for c in _iqm_columns(table)]],
                         _grid(table, "seeds", fmt_seeds, bold, escape=html.escape)))
     notes = "".join(f"<li>{html.escape(n)}</li>" for n in table.notes)
@@ -269,6 +283,6 @@ def to_html(table: Table) -> str:
     return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(table.title)}"
             f"</title><style>{style}</style></head><body><h2>{html.escape(table.title)}</h2>"
             + grid(["Task", *[c.label for c in table.columns]], mean_rows)
-            + "<p>IQM [95% CI] of the final return over seeds:</p>"
+            + f"<p>{html.escape(iqm_heading(table.score))}</p>"
             + grid(["Task", *[c.label for c in _iqm_columns(table)]], iqm_rows) + seeds
             + f"<ul>{notes}</ul></body></html>\n")

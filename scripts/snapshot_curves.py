@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from analysis import figures, labels, paths, reference  # noqa: E402
 from analysis.aggregate import load_runs  # noqa: E402
 from sd.agent import rundir  # noqa: E402
+import pandas as pd  # noqa: E402
 
 
 
@@ -96,17 +97,17 @@ def write_table(data, methods, args, spec, suffix: str) -> Path:
     from sd.atomic import atomic_write_text
 
     fraction = spec.final_fraction                  # the figures' and the pipeline's default
-    finals = stats.final_scores(data.evals, fraction)
+    finals = stats.final_scores(data.evals, fraction, stats.SCORES[spec.score])
     summary = stats.summarize(finals)
     reached = "; ".join(f"{r.method} seed {r.seed}: to {r.last_step:,} ({r.n_evals} evaluations)"
                         for r in finals.itertuples(index=False))
-    notes = [stats.final_definition(fraction), "Cells: mean ± SEM over the seeds that have runs; "
+    notes = [stats.final_definition(fraction, spec.score), "Cells: mean ± SEM over the seeds that have runs; "
              "best mean per row in bold; methods with no runs are left out.",
              f"Each run's last evaluation step: {reached}.", spec.footnote + "."]
-    table = tables.build_table(summary, title=args.title or f"Final test return, {args.task}{suffix}",
+    table = tables.build_table(summary, title=args.title or f"Final test {'return' if spec.score == 'return' else 'success rate'}, {args.task}{suffix}",
                                methods=[m for m in methods if m in set(finals["method"])],
                                tasks=[args.task], reference_columns=False, notes=notes,
-                               pretrained=spec.pretrained, finals=finals)
+                               pretrained=spec.pretrained, finals=finals, score=spec.score)
     path = Path(f"{args.out}-table.md")
     atomic_write_text(path, tables.to_markdown(table))
     return path
@@ -121,6 +122,8 @@ def main(argv=None) -> int:
                    help=f"published curves beside ours (curves): {', '.join(sorted(reference.REFERENCES))}")
     p.add_argument("--kind", choices=("curves", "train-vs-test"), default="curves",
                    help="the figure kind (analysis/figures.py; default curves)")
+    p.add_argument("--score", choices=("return", "success"), default="return",
+                   help="what the curves and the table show: test return, or (Meta-World) test success rate")
     p.add_argument("--title", default=None)
     p.add_argument("--out", required=True, help="output stem (.png and .pdf are written)")
     p.add_argument("--copy-evals", type=Path, default=None,
@@ -163,11 +166,15 @@ def main(argv=None) -> int:
         print(f"warning: no runs of {', '.join(missing)} ({args.task}) with an eval.jsonl under "
               f"{args.runs}; the figure leaves {'it' if len(missing) == 1 else 'them'} out", file=sys.stderr)
     data = load_runs(records)
+    if args.score == "success" and data.evals.get("success_rate", pd.Series(dtype=float)).isna().all():
+        print(f"--score success: the runs of {args.task} log no success rate (Meta-World runs do)",
+              file=sys.stderr)
+        return 2
     state = run_state(records, data.evals, args.budget)
     # the default titles say "in progress" only while some run stops short (run_state)
     suffix = "" if state.startswith("every run") else " (runs in progress)"
     spec = figures.FigureSpec(kind=args.kind, title=args.title or f"{args.task}{suffix}",
-                              methods=methods, tasks=[args.task], reference=references,
+                              methods=methods, tasks=[args.task], reference=references, score=args.score,
                               pretrained=pretrained,
                               footnote=f"snapshot of {args.runs}"
                                        + (f", read up to {args.budget:,} env steps" if args.budget else "")

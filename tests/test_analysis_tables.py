@@ -179,7 +179,8 @@ def test_a_success_rate_table_from_meta_world_runs(tmp_path):
     # final = the last evaluation (10% of 10): dreamer (0.25 + 0.75) / 2 = 0.50 +- 0.25
     assert "| MW Coffee Button | 0.50 ± 0.25 | **1.00 ± 0.00** |" in md
     assert "Final success rate of a run" in md and "at any of its steps" in md
-    assert "0: 0.25, 1: 0.75" in md.split(tables.SEEDS_HEADING)[1]
+    assert "0: 0.25, 1: 0.75" in md.split(tables.seeds_heading("success"))[1]
+    assert "IQM [95% CI] of the final success rate over seeds:" in md and "final return" not in md
     # the same runs scored by return: 900 for everyone
     pipeline.make_table({**params, "spec": {"title": "Return"}}, out)
     assert "| MW Coffee Button | **900 ± 0** | **900 ± 0** |" in out["md"].read_text()

@@ -142,3 +142,26 @@ def test_budget_keeps_the_peer_evaluation_past_it_so_an_offset_grid_is_interpola
     assert proc.returncode == 0, proc.stderr
     row = next(line for line in Path(f"{out}-peer-check.md").read_text().splitlines() if line.startswith("| 19,000 |"))
     assert "no peer" not in row and "(3)" in row.split("|")[3], row        # 18,500 and 19,500 both read
+
+
+def test_snapshot_of_meta_world_success_rates(tmp_path):
+    from tests.helpers import success_runs
+
+    success_runs(tmp_path / "runs", {"dreamer": [0.25, 0.75], "sd-gt": [1.0, 1.0]})
+    out = tmp_path / "success"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(tmp_path / "runs"),
+                           "--task", "metaworld/coffee-button", "--methods", "dreamer,sd-gt",
+                           "--score", "success", "--out", str(out), "--table", "--budget", "9000"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    table = Path(f"{out}-table.md").read_text()
+    assert table.splitlines()[0] == "# Final test success rate, metaworld/coffee-button"
+    # the last evaluation of each seed is its final 10%: dreamer (0.25 + 0.75) / 2, sd-gt 1
+    assert "| 0.50 ± 0.25 | **1.00 ± 0.00** |" in table, table
+    assert "Final success rate of a run" in table and Path(f"{out}.png").stat().st_size > 1000
+    # a DMC task logs no success rate: one line
+    wrong = subprocess.run([sys.executable, str(SCRIPT), "--runs", str(DATA_RUNS), "--task", "dmc/cartpole-swingup",
+                            "--methods", "dreamer", "--score", "success", "--out", str(out)],
+                           capture_output=True, text=True, timeout=300)
+    assert wrong.returncode == 2 and len(wrong.stderr.strip().splitlines()) == 1, wrong.stderr
+    assert "log no success rate" in wrong.stderr
