@@ -148,18 +148,19 @@ def test_slurm_profile_plans_the_paper_study(tmp_path):
 
 def test_metaworld_easy_plans_the_pilot_study_and_its_success_tables(tmp_path):
     """Issue 34's profile: Dreamer* on the three easy tasks (the pilot), the distracted
-    coffee-button study with SegFormer-10 fitted once, RePo, the sparse variant, and a
-    success-rate table beside the return table."""
+    coffee-button and drawer-close study with SegFormer-10 fitted once per task, RePo, the
+    sparse variant, and a success-rate table beside the return table."""
     jobs = planned(dry_run(tmp_path, "tables", "figures", profile="metaworld-easy"))
     runs = "results/metaworld-easy/runs"
     trained = sorted(o.removeprefix(f"{runs}/").removesuffix("/done") for o in jobs["train"])
     assert trained == sorted([
         *(f"metaworld-{t}/dreamer-star/seed0" for t in ("coffee-button", "drawer-close", "handle-press")),
-        "metaworld-coffee-button/dreamer-star/seed1",
-        *(f"metaworld-coffee-button/{m}/seed{s}" for m in ("dreamer", "sd-gt", "sd-approx@segformer-10")
-          for s in (0, 1)),
+        *(f"metaworld-{t}/dreamer-star/seed1" for t in ("coffee-button", "drawer-close")),
+        *(f"metaworld-{t}/{m}/seed{s}" for t in ("coffee-button", "drawer-close")
+          for m in ("dreamer", "sd-gt", "sd-approx@segformer-10") for s in (0, 1)),
         *(f"metaworld-coffee-button-sparse/{m}/seed{s}" for m in ("dreamer", "sd-gt") for s in (0, 1))])
-    assert jobs["fit_mask_model"] == [
-        "results/metaworld-easy/masks/metaworld-coffee-button/segformer-10/seed0/model.json"]
+    assert sorted(jobs["fit_mask_model"]) == [
+        f"results/metaworld-easy/masks/metaworld-{t}/segformer-10/seed0/model.json"
+        for t in ("coffee-button", "drawer-close")]
     assert len(jobs["baseline_repo"]) == 2
     assert {"table_final", "table_success", "figure_curves", "figure_success_curves"} <= set(jobs)

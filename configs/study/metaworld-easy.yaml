@@ -10,10 +10,12 @@
 # paper calls a task easy when its Dreamer* learns it within 30k env steps; the study's
 # second task is the one of drawer-close / handle-press whose pilot learns at this budget
 # (RESULTS.md), coffee-button being the task where the paper finds SD's advantage largest
-# (small task-relevant objects). Per run on one core ~1.1-1.2 h alone (1,718 updates, 7
-# evaluations of 10 x 500 env steps), projected from the update (1.72 s), collection (22-29
-# agent steps/s) and lockstep evaluation (73 env steps/s) measured at these settings in
-# session 21 (BENCHMARKS.md); the pilot measures a whole run.
+# (small task-relevant objects). Measured (session 23, the AVX-512 EPYC): 0.84 h per
+# Dreamer* run (3,018-3,022 s; 1,718 updates, 7 evaluations of 10 x 500 env steps), two side
+# by side on the two cores with the test suite beside them at nice 10 (the benches' projection
+# was 1.1-1.2 h). The pilot (RESULTS.md): drawer-close learned (success 1.0 from 10k), so it is
+# the second task; coffee-button not (success 0, return below the untrained policy's), so its
+# runs wait on the next pilot (keep_checkpoint for the reward model's check; train ratio 256).
 description: >-
   metaworld-easy profile: the paper's easy Meta-World tasks at its own 30k env steps (corner3,
   action repeat 2), size cpu (deter 256, 16x16 latents, CNN depth 8), batch 16 x 32, train
@@ -45,11 +47,12 @@ experiments:
     seeds: [0]
   easy:
     description: >-
-      distracted coffee-button (video backgrounds; test-split videos at evaluation): Dreamer,
-      SD-GT, SD-approx on a SegFormer fitted on 10 examples (the offline substitute for the
-      paper's SD^SegFormer_10: no pretrained weights can be had here), Dreamer* on the clean
-      env. The second task joins once the pilot has picked it
-    tasks: [metaworld/coffee-button]
+      distracted coffee-button and drawer-close (video backgrounds; test-split videos at
+      evaluation): Dreamer, SD-GT, SD-approx on a SegFormer fitted on 10 examples (the offline
+      substitute for the paper's SD^SegFormer_10: no pretrained weights can be had here),
+      Dreamer* on the clean env. drawer-close is the pilot's pick of drawer-close /
+      handle-press (its Dreamer* learns it at this budget)
+    tasks: [metaworld/coffee-button, metaworld/drawer-close]
     methods: [dreamer, sd-gt, sd-approx@segformer-10, dreamer-star]
   repo:
     description: RePo (V3 backbone), the paper's strongest Meta-World baseline, distracted coffee-button
