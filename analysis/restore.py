@@ -249,7 +249,7 @@ def register(sub, bench) -> None:
                        description=__doc__.split("\n\n")[0])
     p.add_argument("sources", nargs="+", metavar="SRC",
                    help="folders of <task>/<method>/seed<k>/ run folders, e.g. "
-                        "docs/results/cheetah-sd (the first that has a run is used)")
+                        "docs/results/cheetah-sd (of those that hold a run, the first that passes the checks is used)")
     p.add_argument("--profile", default=DEFAULT_PROFILE, help="a study profile (`sd list profiles`)")
     p.add_argument("--root", default=".", help="the folder the profile's results path is relative "
                                                "to: where Snakemake runs (default: here)")
