@@ -36,6 +36,14 @@ def _rows(path: Path) -> list[dict] | None:
         return None
 
 
+def _restored(done: Path) -> bool:
+    """Whether a run's `done` was written by `sd restore` (it names its source)."""
+    try:
+        return "restored_from" in json.loads(done.read_text())
+    except (OSError, ValueError, TypeError):
+        return False
+
+
 def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     """One run's state from its folder (root: the folder the study's results path is
     relative to): finished, to extend (a `done` below the study's budget: a raised budget
@@ -62,7 +70,8 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     fps = speeds[-1] if speeds else None
     left = 0 if state == "finished" else max(steps - step, 0)
     return {"experiments": list(run.experiments), "task": run.task, "method": run.method,
-            "seed": run.seed, "dir": run.dir, "state": state, "step": step, "steps": steps,
+            "seed": run.seed, "dir": run.dir, "state": state,
+            "restored": (folder / rundir.DONE).exists() and _restored(folder / rundir.DONE), "step": step, "steps": steps,
             "left": left, "last_eval": ({"step": evals[-1]["step"], "return": evals[-1]["return_mean"]}
                                         if evals else None),
             "env_steps_per_s": fps, "eta_s": 0.0 if not left else left / fps if fps else None}
@@ -114,7 +123,8 @@ def format_status(status: dict, jobs: int = 2) -> str:
     lines = []
     for r in status["runs"]:
         ev = r["last_eval"]
-        lines.append((",".join(r["experiments"]), r["task"], r["method"], str(r["seed"]), r["state"],
+        state = r["state"] + (" (restored)" if r.get("restored") else "")   # `sd restore`: no checkpoint
+        lines.append((",".join(r["experiments"]), r["task"], r["method"], str(r["seed"]), state,
                       f"{r['step']:,} / {r['steps']:,}",
                       f"{ev['return']:.1f} @ {ev['step']:,}" if ev else "-",
                       f"{r['env_steps_per_s']:.1f}" if r["env_steps_per_s"] else "-",

@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from analysis.restore import expected_config, restore
+from analysis.status import format_status, study_status
 from analysis.study import load_study
 from sd.agent import rundir
 from sd.agent.config import make_config, to_dict
@@ -91,6 +92,12 @@ def test_a_run_of_the_studys_config_is_restored_with_run_yaml_and_done(tmp_path)
     # every other run of the study is reported, not dropped
     assert len(outcomes) == len(STUDY.runs)
     assert {o.state for o in outcomes if o.run != DREAMER.dir} == {"not found"}
+    # `sd status` counts it finished and says it was restored (it holds no checkpoint)
+    status = study_status(STUDY, root)
+    (row,) = [r for r in status["runs"] if r["dir"] == DREAMER.dir]
+    assert row["state"] == "finished" and row["restored"] and status["counts"]["finished"] == 1
+    assert any("finished (restored)" in line and "400 / 400" in line
+               for line in format_status(status).splitlines())
     # a second restore leaves the finished folder alone
     again, _ = restore(STUDY, [src], root)
     assert outcome(again, DREAMER).state == "already there"
