@@ -61,12 +61,13 @@ class Outcome:
     source: str = ""
 
 
-def expected_config(study, run) -> dict | None:
+def expected_config(study, run, values: dict | None = None) -> dict | None:
     """The resolved config `sd train` would record for this study run, as a plain dict: the
     suite's own methods, and a baseline on its core with the hyperparameters and loss scales
     its `build` fills in. None for a baseline with its own training or none (TD-MPC2, a
-    policy): its config.yaml has its own layout."""
-    values = study.train_config(run)
+    policy): its config.yaml has its own layout. `values`: the run's study config
+    (Study.train_config), when the caller has it already."""
+    values = study.train_config(run) if values is None else values
     cfg = config_from_values(values, values.get("size", "s"))
     if run.baseline:
         from sd.baselines import core_names
@@ -85,12 +86,13 @@ def config_mismatch(study, run, recorded: dict) -> str:
     _IGNORED, and the mask model's path when the run has a fitted one: its digest is checked);
     a baseline with its own config layout on the keys the study sets that it records (a
     policy records no train_ratio, say), the task and seed always."""
-    expected = expected_config(study, run)
+    values = study.train_config(run)
+    expected = expected_config(study, run, values)
     ignore = _IGNORED | ({"mask_model"} if run.mask_model_dir else set())
     if expected is not None:
         keys = config_differences(recorded, expected, ignore=ignore)
     else:
-        expected = flatten(study.train_config(run))
+        expected = flatten(values)
         have = flatten(recorded)
         keys = [k for k in expected if k not in ignore and (k in have or k in ("task", "seed"))
                 and have.get(k, "<missing>") != expected[k]]
@@ -98,36 +100,38 @@ def config_mismatch(study, run, recorded: dict) -> str:
     return "; ".join(f"{k}: {a.get(k, '<missing>')!r} -> {b.get(k, '<missing>')!r}" for k in keys[:6])
 
 
-def _eval_steps(src: Path) -> list[int] | str:
-    """The evaluation steps of a source's eval.jsonl, or why it cannot be read."""
+def _read_evals(src: Path) -> list[dict] | str:
+    """A source's eval.jsonl rows, or why they cannot be read (a `step` must be a whole
+    number)."""
     try:
         rows = rundir.read_jsonl(src / rundir.EVALS, need=("step", "return_mean"))
-        steps = [r["step"] for r in rows]
-        if not all(isinstance(x, int) and not isinstance(x, bool) for x in steps):
-            return f"{rundir.EVALS}: a `step` that is not a whole number"
-        return steps
     except (OSError, ValueError) as exc:
         return f"{rundir.EVALS}: {exc}"
+    if not all(isinstance(r["step"], int) and not isinstance(r["step"], bool) for r in rows):
+        return f"{rundir.EVALS}: a `step` that is not a whole number"
+    return rows
 
 
-def check_source(study, run, src: Path, root: Path) -> str:
-    """Why `src` cannot be restored as `run` ('' when it can)."""
+def check_source(study, run, src: Path, root: Path) -> tuple[str, list[dict]]:
+    """(why `src` cannot be restored as `run`, '' when it can; its evaluation rows when it
+    can, for restore_run)."""
     if not (src / rundir.CONFIG).exists():
-        return f"no {rundir.CONFIG}: nothing shows it is this study's run"
+        return f"no {rundir.CONFIG}: nothing shows it is this study's run", []
     recorded = rundir.recorded_config(src)
     if recorded is None:
-        return f"{rundir.CONFIG} does not parse"
+        return f"{rundir.CONFIG} does not parse", []
     shown = config_mismatch(study, run, recorded)
     if shown:
-        return f"another config than the study's ({shown})"
-    steps = _eval_steps(src)
-    if isinstance(steps, str):
-        return steps
-    if not steps:
-        return f"{rundir.EVALS} is empty"
-    if max(steps) < run.settings.steps:
-        return (f"its evaluations stop at {max(steps):,} env steps, short of the study's "
-                f"{run.settings.steps:,}")
+        return f"another config than the study's ({shown})", []
+    evals = _read_evals(src)
+    if isinstance(evals, str):
+        return evals, []
+    if not evals:
+        return f"{rundir.EVALS} is empty", []
+    last = max(r["step"] for r in evals)
+    if last < run.settings.steps:
+        return (f"its evaluations stop at {last:,} env steps, short of the study's "
+                f"{run.settings.steps:,}"), []
     if run.mask_model_dir:
         from sd.masks.base import model_digest
         model = root / run.mask_model_dir
@@ -136,17 +140,17 @@ def check_source(study, run, src: Path, root: Path) -> str:
             return (f"its mask model {run.mask_model_dir} (the fit with model.json digest {had}) "
                     f"is not here: a run on a fitted mask model restores only beside the fit it "
                     f"was trained on (a new fit is another model: its model.json records the "
-                    f"fit's time), else the pipeline would fit one and train the run again")
+                    f"fit's time), else the pipeline would fit one and train the run again"), []
         have = model_digest(model)
         if had != have:
             return (f"trained on another fit of {run.mask_model_dir} (digest {had}, the fitted "
-                    f"one here {have}): its masks are not this model's")
-    return ""
+                    f"one here {have}): its masks are not this model's"), []
+    return "", evals
 
 
-def restore_run(study, run, src: Path, dest: Path) -> None:
-    """Copy the small files into a folder beside `dest`, add run.yaml and `done`, rename."""
-    evals = rundir.read_jsonl(src / rundir.EVALS)
+def restore_run(study, run, src: Path, dest: Path, evals: list[dict]) -> None:
+    """Copy the small files into a folder beside `dest`, add run.yaml and `done` (from
+    `evals`, the source's rows as check_source read them), rename."""
     tmp = dest.with_name(dest.name + ".restoring")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -154,7 +158,7 @@ def restore_run(study, run, src: Path, dest: Path) -> None:
         if (src / name).exists():
             shutil.copy2(src / name, tmp / name)
     atomic_write_text(tmp / rundir.RUN_YAML, yaml.safe_dump(study.train_config(run), sort_keys=False))
-    last = max(evals, key=lambda r: int(r["step"]))
+    last = max(evals, key=lambda r: r["step"])
     summary = {"task": run.task, "method": run.method, "seed": run.seed,
                "steps": int(last["step"]), "evals": len(evals),
                "final_return_mean": last["return_mean"], "restored_from": str(src.resolve())}
@@ -187,7 +191,7 @@ def restore(study, sources: list[Path], root: Path = Path("."), dry_run: bool = 
             continue
         refusals = []
         for src in found:                # the first source that passes is restored
-            why = check_source(study, run, src, root)
+            why, evals = check_source(study, run, src, root)
             if not why:
                 break
             refusals.append(f"{src}: {why}")
@@ -195,7 +199,7 @@ def restore(study, sources: list[Path], root: Path = Path("."), dry_run: bool = 
             outcomes.append(Outcome(run.dir, "refused", "; ".join(refusals), str(found[0])))
             continue
         if not dry_run:
-            restore_run(study, run, src, dest)
+            restore_run(study, run, src, dest, evals)
         outcomes.append(Outcome(run.dir, "would restore" if dry_run else "restored",
                                 f"from {src}" + (f" (refused: {'; '.join(refusals)})" if refusals else ""),
                                 str(src)))

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from analysis.restore import expected_config, restore
+from analysis.restore import restore
 from analysis.status import format_status, study_status
 from analysis.study import load_study
 from sd.agent import rundir
@@ -142,16 +142,33 @@ def test_a_policy_baseline_is_compared_on_the_keys_it_records(tmp_path):
     assert "eval_episodes: 3 -> 2" in outcome(restore(STUDY, [tmp_path / "other"], tmp_path / "x")[0], RANDOM).detail
 
 
-def test_a_core_baselines_own_hyperparameters_are_compared(tmp_path):
-    # its config as the baseline records it (every hyperparameter filled in), one changed
-    folder = source_folder(tmp_path / "src", DREAMERPRO)
-    cfg = expected_config(STUDY, DREAMERPRO)
-    assert cfg["baseline"]["prototypes"] != 7
-    cfg["baseline"]["prototypes"] = 7
+CHEETAH = load_study({"profile": "cheetah-sd"})
+CHEETAH_DREAMERPRO = CHEETAH.runs[("dmc/cheetah-run", "dreamerpro", 0)]
+# the config.yaml a real `sd train` of this run recorded (committed; its evaluations stop
+# at 56k, so the tests below write their own up to the budget)
+RECORDED_DREAMERPRO = (Path(__file__).resolve().parent.parent
+                       / "docs/results/cheetah-sd/dmc-cheetah-run/dreamerpro/seed0/config.yaml")
+
+
+@pytest.mark.parametrize("prototypes, state", [(None, "restored"), (7, "refused")])
+def test_a_core_baselines_own_hyperparameters_are_compared(tmp_path, prototypes, state):
+    # a core baseline's recorded config holds every hyperparameter and loss scale its build
+    # filled in: the real one restores as it is, one with a changed hyperparameter does not
+    cfg = yaml.safe_load(RECORDED_DREAMERPRO.read_text())
+    if prototypes is not None:
+        assert cfg["baseline"]["prototypes"] != prototypes
+        cfg["baseline"]["prototypes"] = prototypes
+    folder = tmp_path / "src" / Path(CHEETAH_DREAMERPRO.dir).relative_to(Path(CHEETAH.results) / "runs")
+    folder.mkdir(parents=True)
     (folder / "config.yaml").write_text(yaml.safe_dump(cfg))
-    write_evals(folder, 400)
-    found = outcome(restore(STUDY, [tmp_path / "src"], tmp_path)[0], DREAMERPRO)
-    assert found.state == "refused" and "baseline.prototypes: 7 -> " in found.detail, found.detail
+    write_evals(folder, CHEETAH_DREAMERPRO.settings.steps)
+    found = outcome(restore(CHEETAH, [tmp_path / "src"], tmp_path)[0], CHEETAH_DREAMERPRO)
+    assert found.state == state, found.detail
+    if prototypes is not None:
+        assert f"baseline.prototypes: {prototypes} -> 2500" in found.detail, found.detail
+    else:
+        done = json.loads((tmp_path / CHEETAH_DREAMERPRO.dir / "done").read_text())
+        assert done["steps"] == CHEETAH_DREAMERPRO.settings.steps
 
 
 @pytest.mark.parametrize("kwargs, says", [
