@@ -97,12 +97,26 @@ experiments:
       the paper's SD^SegFormer_5 -- at the `claim` budget
     tasks: [dmc/cheetah-run]
     methods: [sd-approx@segformer-5, naive-l2@segformer-5, no-sg@segformer-5, as-input@segformer-5]
+  # segformer-1 came out barely poorer than segformer-5 (session 24: training IoU 0.76
+  # against 0.78 over its first 36k env steps), so it is one seed, and the figure's low point
+  # is corrupt-drop0.5: the GT mask with each of the cheetah's 7 parts dropped with
+  # probability 0.5 per frame (`sd masks eval --spec corrupt-drop0.5`: IoU 0.50, precision
+  # 1.0, recall 0.50 on 200 test frames), chosen by its IoU before any run of it
   mask-quality:
     description: >-
-      a second, poorer mask model for the IoU-vs-return figure (the paper's Fig. 3b): SD-approx
-      on a SegFormer fitted on a single example (offline), at the `claim` budget
+      a second mask model for the IoU-vs-return figure (the paper's Fig. 3b): SD-approx on a
+      SegFormer fitted on a single example (offline), at the `claim` budget, one seed
     tasks: [dmc/cheetah-run]
     methods: [sd-approx@segformer-1]
+    seeds: [0]
+  mask-quality-low:
+    description: >-
+      the figure's clearly poorer mask: SD-approx on the GT mask with each body part dropped
+      with probability 0.5 per frame (IoU 0.50, precision 1.0, recall 0.50: a mask model
+      that misses half the body, the failure selective L2 is meant to survive), at the
+      `claim` budget
+    tasks: [dmc/cheetah-run]
+    methods: [sd-approx@corrupt-drop0.5]
 tables:
   final:
     title: Final test return on cheetah-run, distracted (Dreamer* - clean env) (cheetah-sd profile)
@@ -142,8 +156,8 @@ figures:
   iou-vs-return:
     kind: iou-vs-return
     title: Training mask IoU vs final test return (the paper's Fig. 3b)
-    experiments: [claim, ablation, mask-quality]
-    methods: [sd-gt, sd-approx@segformer-5, sd-approx@segformer-1]
+    experiments: [claim, ablation, mask-quality, mask-quality-low]
+    methods: [sd-gt, sd-approx@segformer-5, sd-approx@segformer-1, sd-approx@corrupt-drop0.5]
   selective-vs-naive:
     kind: precision-recall
     title: "Precision and recall of SegFormer-5 and of the SD decoder: selective vs naive L2 (the paper's Fig. 4c-d)"
