@@ -89,6 +89,8 @@ experiments:
   # tests at nice 10 beside them for ~1.5 h
   # No SG (sessions 22-23, the same machine): 10,192 s of wall time per run with two stops
   # and resumes, side by side, tests at nice 10 beside them for ~2 h
+  # As Input (sessions 23-24, the same machine): 9,067-9,102 s per run with one stop and
+  # resume, side by side, a fresh-clone test run beside them for ~30 min
   ablation:
     description: >-
       the paper's own method and its ablations (issue 33): SD-approx (mask head, stop-gradient,
