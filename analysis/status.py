@@ -37,7 +37,8 @@ def _rows(path: Path) -> list[dict] | None:
 
 
 def _restored(done: Path) -> bool:
-    """Whether a run's `done` was written by `sd restore` (it names its source)."""
+    """Whether a run's `done` was written by `sd restore` (it names its source); False when
+    there is none or it does not parse."""
     try:
         return "restored_from" in json.loads(done.read_text())
     except (OSError, ValueError, TypeError):
@@ -71,7 +72,7 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     left = 0 if state == "finished" else max(steps - step, 0)
     return {"experiments": list(run.experiments), "task": run.task, "method": run.method,
             "seed": run.seed, "dir": run.dir, "state": state,
-            "restored": (folder / rundir.DONE).exists() and _restored(folder / rundir.DONE), "step": step, "steps": steps,
+            "restored": _restored(folder / rundir.DONE), "step": step, "steps": steps,
             "left": left, "last_eval": ({"step": evals[-1]["step"], "return": evals[-1]["return_mean"]}
                                         if evals else None),
             "env_steps_per_s": fps, "eta_s": 0.0 if not left else left / fps if fps else None}
