@@ -1,6 +1,6 @@
 """scripts/scripted_policy_returns.py on the real Meta-World simulator: every policy gets a
-row, the same seed gives the same numbers, and a task outside Meta-World is a one-line
-error."""
+row, the same seed gives the same numbers, the policies differ where the task's reward says
+they must, and a task outside Meta-World is a one-line error."""
 import re
 import subprocess
 import sys
@@ -31,6 +31,11 @@ def test_every_policy_scored_and_the_same_resets_repeat():
     for mean, low, high, success in got.values():
         assert low <= mean <= high and 0.0 <= success <= 1.0
     assert rows(second.stdout) == got
+    # The policies really differ: Meta-World v3's drawer-close reward multiplies its reaching
+    # term by the gripper's closing (max(0, action[-1])), so a still hand with the gripper
+    # open earns exactly 0 (the drawer starts open: no success), and with it closed earns more.
+    assert got["still-open"] == (0.0, 0.0, 0.0, 0.0), first.stdout
+    assert got["still-closed"][1] > 0.0, first.stdout
 
 
 def test_a_task_outside_metaworld_is_one_line():
