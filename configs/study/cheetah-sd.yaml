@@ -103,7 +103,9 @@ experiments:
   # against 0.78 over its first 36k env steps), so it is one seed, and the figure's low point
   # is corrupt-drop0.5: the GT mask with each of the cheetah's 7 parts dropped with
   # probability 0.5 per frame (`sd masks eval --spec corrupt-drop0.5`: IoU 0.50, precision
-  # 1.0, recall 0.50 on 200 test frames), chosen by its IoU before any run of it
+  # 1.0, recall 0.50 on 200 test frames), chosen by its IoU before any run of it.
+  # Measured (sessions 24-25, the same machine): SD-approx@segformer-1 8,857 s with one stop
+  # and resume, beside a Meta-World Dreamer* run (train ratio 64, then 256)
   mask-quality:
     description: >-
       a second mask model for the IoU-vs-return figure (the paper's Fig. 3b): SD-approx on a
