@@ -99,8 +99,8 @@ experiments:
       the paper's SD^SegFormer_5 -- at the `claim` budget
     tasks: [dmc/cheetah-run]
     methods: [sd-approx@segformer-5, naive-l2@segformer-5, no-sg@segformer-5, as-input@segformer-5]
-  # segformer-1 came out barely poorer than segformer-5 (session 24: training IoU 0.76
-  # against 0.78 over its first 36k env steps), so it is one seed, and the figure's low point
+  # segformer-1 came out barely poorer than segformer-5 (training IoU 0.768 against
+  # 0.776 over its 80k env steps), so it is one seed, and the figure's low point
   # is corrupt-drop0.5: the GT mask with each of the cheetah's 7 parts dropped with
   # probability 0.5 per frame (`sd masks eval --spec corrupt-drop0.5`: IoU 0.50, precision
   # 1.0, recall 0.50 on 200 test frames), chosen by its IoU before any run of it.
