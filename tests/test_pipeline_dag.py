@@ -164,3 +164,22 @@ def test_metaworld_easy_plans_the_pilot_study_and_its_success_tables(tmp_path):
         for t in ("coffee-button", "drawer-close")]
     assert len(jobs["baseline_repo"]) == 2
     assert {"table_final", "table_success", "figure_curves", "figure_success_curves"} <= set(jobs)
+
+
+def test_metaworld_easy_runs_coffee_button_at_its_own_ratio_and_says_so_under_tables():
+    """coffee-button's Dreamer* did not learn at train ratio 64 (the pilot), drawer-close's
+    did: every coffee-button run (the four methods, RePo, the sparse variant) shares one
+    higher ratio, so they stay comparable with each other, and the tables' budget lines
+    name each experiment's ratio."""
+    from analysis.study import load_study
+
+    study = load_study({"profile": "metaworld-easy"})
+    ratios = {}
+    for (task, method, seed), run in study.runs.items():
+        ratios.setdefault(task.removesuffix("-sparse"), set()).add(run.settings.train_ratio)
+    assert ratios["metaworld/drawer-close"] == {64.0} == ratios["metaworld/handle-press"]
+    (coffee,) = ratios["metaworld/coffee-button"]
+    assert coffee > 64
+    lines = study.budget_lines(["pilot", "easy", "easy-coffee", "repo", "sparse"])
+    assert [re.search(r"train ratio (\d+)", line).group(1) for line in lines] == \
+        ["64", "64", f"{coffee:g}", f"{coffee:g}", f"{coffee:g}"]
