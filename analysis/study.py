@@ -216,7 +216,7 @@ def load_study(config: dict, *, tasks=None, baselines_dir: Path = BASELINES_DIR)
         study = yaml.safe_load((PROFILES_DIR / f"{profile}.yaml").read_text()) or {}
     except yaml.YAMLError as exc:
         raise UserError(f"{where}: malformed YAML: {str(exc).splitlines()[0]}") from None
-    overrides = {k: copy.deepcopy(v) for k, v in config.items() if k not in _NOT_STUDY}
+    overrides = {k: _typed(copy.deepcopy(v)) for k, v in config.items() if k not in _NOT_STUDY}
     if overrides:
         where += f" with --config/--configfile keys {', '.join(sorted(overrides))}"
     study.update(overrides)
@@ -229,6 +229,27 @@ def load_study(config: dict, *, tasks=None, baselines_dir: Path = BASELINES_DIR)
                  figures={n: FigureSettings.from_dict(n, f) for n, f in study["figures"].items()},
                  analysis=AnalysisSettings.from_dict(study["analysis"]),
                  baselines_dir=Path(baselines_dir))
+
+
+def _typed(value, nested: bool = False):
+    """A --config value with the numbers and booleans inside its lists and mappings typed.
+    Snakemake types a --config value's top level (int, float, bool), but reads a list or
+    mapping with YAML's BaseLoader, which leaves every scalar in it a string: `--config
+    'seeds=[2,3]'` arrives as ['2', '3']. A string that YAML reads as a number or a boolean
+    becomes one; other strings (names, paths) stay as they are. --configfile values are
+    typed already and pass through unchanged."""
+    if isinstance(value, dict):
+        return {k: _typed(v, True) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_typed(v, True) for v in value]
+    if nested and isinstance(value, str):
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError:
+            return value
+        if isinstance(parsed, (bool, int, float)):
+            return parsed
+    return value
 
 
 def validate_schema(study: dict, where: str) -> None:

@@ -88,6 +88,23 @@ def test_command_line_keys_override_the_profile():
         ("dmc/reacher-easy", "sd-approx@segformer-5", 1)].mask_model_dir.endswith("segformer-5/seed1")
 
 
+def test_command_line_lists_get_their_numbers_typed():
+    """`snakemake --config 'seeds=[2,3]'` hands the study ['2', '3'] (Snakemake reads a list
+    with YAML's BaseLoader); the study reads them as the seeds 2 and 3, as it would from a
+    --configfile, and leaves names as names."""
+    from snakemake.cli import parse_config
+
+    config = {"profile": "quick", **parse_config(["seeds=[2,3]"])}
+    assert config["seeds"] == ["2", "3"]            # what Snakemake passes on
+    study = load_study(config)
+    assert {r.seed for r in study.runs.values()} == {2, 3}
+    override = parse_config(["experiments={dmc: {tasks: [dmc/cheetah-run], methods: [dreamer], "
+                             "run: {steps: 500, eval_every: 250}}}"])
+    study = load_study({"profile": "quick", **override, "tables": {}, "figures": {}})
+    assert {(r.settings.steps, r.settings.eval_every) for r in study.runs.values()} == {(500, 250)}
+    assert {r.task for r in study.runs.values()} == {"dmc/cheetah-run"}
+
+
 def exp(**experiment):
     return {"profile": "quick", "experiments": {"dmc": {"tasks": ["dmc/cheetah-run"], "methods": ["dreamer"], **experiment}}}
 
