@@ -12,11 +12,13 @@
 # updates, 7 evaluations of 10 x 500 env steps), two side by side on the two cores. The
 # pilot (RESULTS.md): drawer-close learned (success 1.0 from 10k), so it is the second task
 # and its runs stay at ratio 64; coffee-button did not (success 0 at every evaluation, its
-# critic short of updates), and did in part at ratio 256 (success 0.3-0.6 from 10k; 2.57 h
-# a run). So coffee-button's experiments run at 256 (the cheapest ratio of the
-# pilots' that learns: RESULTS.md), and its ratio-64 pilot is a diagnostic outside the study
-# (docs/results/metaworld-easy/diag/coffee-button-r64): one (task, method, seed) is one run
-# folder, so the study cannot hold it at two ratios.
+# critic short of updates), nor at ratio 128 (0.2 at 10k, 0 from 15k; 1.85 h a run), and did
+# in part at ratio 256 (success 0.3-0.6 from 10k; 2.57 h a run). So coffee-button's
+# experiments run at 256, the cheapest of the three ratios that learns it (RESULTS.md; the
+# rule, set before the ratio-128 run: 128 if its success at 30k is at least 0.3). The
+# ratio-256 pilot is `easy-coffee`'s Dreamer* seed 0 (`sd restore`); the ratio-64 and -128
+# pilots are diagnostics outside the study (docs/results/metaworld-easy/diag/): one (task,
+# method, seed) is one run folder, so the study cannot hold it at two ratios.
 description: >-
   metaworld-easy profile: the paper's easy Meta-World tasks at its own 30k env steps (corner3,
   action repeat 2), size cpu (deter 256, 16x16 latents, CNN depth 8), batch 16 x 32, train
