@@ -235,19 +235,21 @@ def _typed(value, nested: bool = False):
     """A --config value with the numbers and booleans inside its lists and mappings typed.
     Snakemake types a --config value's top level (int, float, bool), but reads a list or
     mapping with YAML's BaseLoader, which leaves every scalar in it a string: `--config
-    'seeds=[2,3]'` arrives as ['2', '3']. A string that YAML reads as a number or a boolean
-    becomes one; other strings (names, paths) stay as they are. --configfile values are
-    typed already and pass through unchanged."""
+    'seeds=[2,3]'` arrives as ['2', '3']. A string that YAML reads as a number becomes one,
+    and "true" / "false" booleans; other strings (names, paths, YAML 1.1's "yes" / "on")
+    stay as they are. --configfile values are typed already and pass through unchanged."""
     if isinstance(value, dict):
         return {k: _typed(v, True) for k, v in value.items()}
     if isinstance(value, list):
         return [_typed(v, True) for v in value]
     if nested and isinstance(value, str):
+        if value.lower() in ("true", "false"):
+            return value.lower() == "true"
         try:
             parsed = yaml.safe_load(value)
         except yaml.YAMLError:
             return value
-        if isinstance(parsed, (bool, int, float)):
+        if isinstance(parsed, (int, float)) and not isinstance(parsed, bool):
             return parsed
     return value
 
