@@ -105,7 +105,9 @@ experiments:
   # probability 0.5 per frame (`sd masks eval --spec corrupt-drop0.5`: IoU 0.50, precision
   # 1.0, recall 0.50 on 200 test frames), chosen by its IoU before any run of it.
   # Measured (sessions 24-25, the same machine): SD-approx@segformer-1 8,857 s with one stop
-  # and resume, beside a Meta-World Dreamer* run (train ratio 64, then 256)
+  # and resume, beside a Meta-World Dreamer* run (train ratio 64, then 256);
+  # SD-approx@corrupt-drop0.5 8,061 s and 9,380 s (sessions 25-26, one stop and resume each,
+  # beside one other run and, for seed 1's last hour, the test suite at nice 10)
   mask-quality:
     description: >-
       a second mask model for the IoU-vs-return figure (the paper's Fig. 3b): SD-approx on a
