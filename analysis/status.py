@@ -7,16 +7,22 @@ run per Snakemake job: core-hours when `train_threads` is 1).
 A study that spans sessions resumes each run from its checkpoint; this is what to look at
 before starting the next session's share (`snakemake -j2 ... --config profile=NAME`).
 
-"Running" means a run's logs (metrics.jsonl, eval.jsonl, train.log) were written in the last
-`--stale` seconds (a run writes a metrics row every `log_every` env steps, ~1.5 min in the
-CPU studies); a run that is not finished and not running is "stopped" and resumes from its
-last checkpoint (every `ckpt_every` env steps), which may be a little behind its last
-logged step. "To extend": finished below the study's budget (a raised `steps`), which the
+A run's train.log holds every attempt (a dated line starts each); where the last attempt
+ended, it says how: "stopped" when its last line is the run's own stop message (`sd: stopped
+by SIGTERM at env step ...`), "failed" when it ended in an error line (`sd: error: ...`) or
+a traceback, whose last line is then shown. Otherwise "running" means the run's logs
+(metrics.jsonl, eval.jsonl, train.log) were written in the last `--stale` seconds (a run
+writes a metrics row every `log_every` env steps, ~1.5 min in the CPU studies), and a run
+that is not finished and not running is "stopped" (killed without a word: a lost machine,
+SIGKILL). A stopped run resumes from its last checkpoint (every `ckpt_every` env steps),
+which may be a little behind its last logged step; a failed one reruns the same way once
+its cause is mended. "To extend": finished below the study's budget (a raised `steps`), which the
 next run resumes. "Damaged": a log with a line that does not parse before its last.
 """
 from __future__ import annotations
 
 import json
+import re
 import statistics
 import time
 from pathlib import Path
@@ -26,6 +32,11 @@ from sd.agent import rundir      # light: no torch at import
 
 STALE_S = 600.0
 LOGS = (*rundir.LOG_FILES, rundir.TRAIN_LOG)         # what a run writes as it goes
+ATTEMPT = "== "                                      # common.smk's train_shell starts each attempt so
+STOPPED = re.compile(r"^[\w.-]+: stopped by SIG\w+ ")  # sd.errors.RunStopped, through exit_code
+ERROR = re.compile(r"^[\w.-]+: error: ")             # sd.errors.UserError, through exit_code
+EXCEPTION = re.compile(r"^[A-Za-z_][\w.]*(: |$)")     # "ValueError: ...", "KeyboardInterrupt"
+TAIL_BYTES = 64 * 1024                               # a traceback's last attempt fits; progress bars are cut
 
 
 def _rows(path: Path) -> list[dict] | None:
@@ -45,10 +56,35 @@ def _restored(done: Path) -> bool:
         return False
 
 
+def last_attempt_end(train_log: Path) -> tuple[str | None, str | None]:
+    """How the last attempt in a run's train.log ended: ("stopped", line) when its last line
+    is the run's own stop message, ("failed", line) when it is an error line or the end of a
+    traceback, (None, None) for anything else (still going, or killed without a word). Only
+    the log's tail is read: progress bars (a carriage return per refresh) make it long."""
+    try:
+        with train_log.open("rb") as f:
+            f.seek(max(f.seek(0, 2) - TAIL_BYTES, 0))
+            tail = f.read().decode("utf-8", "replace")
+    except OSError:
+        return None, None
+    attempt = tail.rsplit("\n" + ATTEMPT, 1)[-1]          # this attempt alone (or the tail's part of it)
+    lines = [ln.strip() for ln in re.split(r"[\r\n]", attempt) if ln.strip()]
+    if not lines:
+        return None, None
+    if STOPPED.match(lines[-1]):
+        return "stopped", lines[-1]
+    if ERROR.match(lines[-1]):
+        return "failed", lines[-1]
+    if any(ln.startswith("Traceback (most recent call last)") for ln in lines) and EXCEPTION.match(lines[-1]):
+        return "failed", lines[-1]                     # a traceback's last line: "SomeError: why"
+    return None, None                                  # a bar or a log line last: it went on after any
+
+
 def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     """One run's state from its folder (root: the folder the study's results path is
     relative to): finished, to extend (a `done` below the study's budget: a raised budget
-    resumes it), running, stopped, damaged (a log that does not parse) or not started."""
+    resumes it), running, stopped, failed (the last attempt ended in an error: `error`
+    holds its line), damaged (a log that does not parse) or not started."""
     folder = root / run.dir
     steps = run.settings.steps
     metrics, evals = _rows(folder / rundir.METRICS), _rows(folder / rundir.EVALS)
@@ -58,10 +94,13 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     step = int(max(logged)) if logged else 0
     speeds = [r["fps"] for r in metrics if r.get("fps")]    # a row without one: e.g. a peer's episode row
     written = [p.stat().st_mtime for p in (folder / name for name in LOGS) if p.exists()]
+    ended, line = last_attempt_end(folder / rundir.TRAIN_LOG)
     if damaged:
         state = "damaged"
     elif (folder / rundir.DONE).exists():
         state = "finished" if step >= steps else "to extend"
+    elif ended:
+        state = ended                                  # said so in train.log: no need to wait --stale
     elif written and now - max(written) <= stale_s:
         state = "running"
     elif written:
@@ -72,13 +111,14 @@ def run_status(run, root: Path, now: float, stale_s: float = STALE_S) -> dict:
     left = 0 if state == "finished" else max(steps - step, 0)
     return {"experiments": list(run.experiments), "task": run.task, "method": run.method,
             "seed": run.seed, "dir": run.dir, "state": state,
+            "error": line if state == "failed" else None,
             "restored": _restored(folder / rundir.DONE), "step": step, "steps": steps,
             "left": left, "last_eval": ({"step": evals[-1]["step"], "return": evals[-1]["return_mean"]}
                                         if evals else None),
             "env_steps_per_s": fps, "eta_s": 0.0 if not left else left / fps if fps else None}
 
 
-STATES = ("finished", "to extend", "running", "stopped", "damaged", "not started")
+STATES = ("finished", "to extend", "running", "stopped", "failed", "damaged", "not started")
 
 
 def study_status(study, root: Path = Path("."), now: float | None = None,
@@ -138,7 +178,9 @@ def format_status(status: dict, jobs: int = 2) -> str:
     out.append(f"{len(status['runs'])} runs: {c['finished']} finished, {c['running']} running, "
                f"{c['stopped']} stopped (each resumes from its checkpoint), {c['not started']} not started"
                + (f", {c['to extend']} to extend (finished below the budget)" if c["to extend"] else "")
+               + (f", {c['failed']} failed (below)" if c["failed"] else "")
                + (f", {c['damaged']} damaged (a log that does not parse)" if c["damaged"] else ""))
+    out += [f"failed: {r['dir']}: {r['error']}" for r in status["runs"] if r["state"] == "failed"]
     if status["mask_models"]:
         fitted = sum(m["fitted"] for m in status["mask_models"])
         out.append(f"mask models: {fitted} of {len(status['mask_models'])} fitted"
@@ -172,8 +214,8 @@ def _status(args) -> int:
 def register(sub, bench) -> None:
     from analysis.study import DEFAULT_PROFILE
 
-    p = sub.add_parser("status", help="where a study stands: each run finished, running, stopped "
-                                      "or not started, its last evaluation and time left",
+    p = sub.add_parser("status", help="where a study stands: each run finished, running, stopped, "
+                                      "failed or not started, its last evaluation and time left",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("--profile", default=DEFAULT_PROFILE, help="a study profile (`sd list profiles`)")
     p.add_argument("--root", default=".", help="the folder the profile's results path is relative "

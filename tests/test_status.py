@@ -40,9 +40,9 @@ def test_status_of_a_study_in_progress(tmp_path, capsys):
     _write_run(tmp_path / dreamer0.dir, 400, 50.0, [(0, 5.0), (200, 7.0), (400, 9.5)], done=True)
     _write_run(tmp_path / dreamer1.dir, 200, 10.0, [(0, 4.0), (200, 6.0)])             # running
     _write_run(tmp_path / sd_gt0.dir, 300, 20.0, [(0, 3.0)], age_s=3600)               # stopped
-    (tmp_path / sd_gt1.dir).mkdir(parents=True)                                        # a start that
-    (tmp_path / sd_gt1.dir / "train.log").write_text("Traceback ...\n")                # failed early
-    _age(tmp_path / sd_gt1.dir, 3600)
+    (tmp_path / sd_gt1.dir).mkdir(parents=True)                                        # a start killed
+    (tmp_path / sd_gt1.dir / "train.log").write_text("== 2026-12-25T10:00:00+00:00: snakemake job\n")
+    _age(tmp_path / sd_gt1.dir, 3600)                                                  # before a row
     _write_run(tmp_path / random0.dir, 0, None, [(0, 6.0), (200, 6.5)], metrics=False, done=True)  # below budget
 
     status = study_status(study, tmp_path)
@@ -56,8 +56,8 @@ def test_status_of_a_study_in_progress(tmp_path, capsys):
     assert got[("sd-gt", 1)]["state"] == "stopped" and got[("sd-gt", 1)]["step"] == 0
     rnd = got[("random", 0)]
     assert rnd["state"] == "to extend" and rnd["step"] == 200 and rnd["left"] == 200 and rnd["eta_s"] is None
-    assert status["counts"] == {"finished": 1, "to extend": 1, "running": 1, "stopped": 2, "damaged": 0,
-                                "not started": len(runs) - 5}
+    assert status["counts"] == {"finished": 1, "to extend": 1, "running": 1, "stopped": 2, "failed": 0,
+                                "damaged": 0, "not started": len(runs) - 5}
     # time left: each run at its own speed, else at its method's median (sd-gt seed 1 at 20),
     # and a method that has measured none (random, the baselines, SD-approx) is counted apart
     measured = {"dreamer", "sd-gt"}
@@ -97,3 +97,41 @@ def test_status_of_a_missing_root_is_one_line(tmp_path, capsys):
     # not "nothing started": a misspelt --root must not read as a study not begun
     assert main(["status", "--profile", "smoke", "--root", str(tmp_path / "nope")]) == 2
     assert capsys.readouterr().err == f"sd: error: --root {tmp_path / 'nope'}: no such folder\n"
+
+
+BAR = "dreamer dmc/cheetah-run s0:  40%|####      | 12000/30000 [21:57<32:55,  9.11step/s]"
+
+
+def test_how_the_last_attempt_ended_is_read_from_train_log_at_once(tmp_path, capsys):
+    """A run that says it stopped or failed is so at once (no --stale wait), from its last
+    attempt only: an earlier attempt's error or stop does not count once a new one runs."""
+    study = load_study({"profile": "smoke"})
+    runs = list(study.runs.values())
+    attempt = "== 2026-12-25T10:00:00+00:00: snakemake job, log x.log\n"
+    logs = {
+        # the run's own stop message after its progress bar (carriage returns, then a newline)
+        "stopped": attempt + BAR + "\r" + BAR + "\nsd: stopped by SIGTERM at env step 12,000 "
+                   "(checkpoint written; rerun the same command to resume)\n",
+        "error": attempt + "sd: error: --set agent.horizon=abc: not a number\n",
+        "traceback": attempt + BAR + "\nTraceback (most recent call last):\n  File \"x.py\", line 1, in <module>\n"
+                     "    main()\nRuntimeError: CUDA out of memory\n",
+        # failed, then resumed: the new attempt's bar is last, so it runs (written just now)
+        "resumed": attempt + "sd: error: disk full\n" + attempt + BAR + "\r" + BAR,
+        # a caught warning's traceback in the middle, training went on: running
+        "went on": attempt + "Traceback (most recent call last):\nValueError: logged and caught\n" + BAR,
+    }
+    for run, text in zip(runs, logs.values()):
+        _write_run(tmp_path / run.dir, 200, 10.0, [(0, 4.0)])      # logs written just now
+        (tmp_path / run.dir / "train.log").write_text(text)
+    got = {name: r for name, r in zip(logs, study_status(study, tmp_path)["runs"])}
+    assert {n: r["state"] for n, r in got.items()} == {
+        "stopped": "stopped", "error": "failed", "traceback": "failed", "resumed": "running",
+        "went on": "running"}
+    assert got["error"]["error"] == "sd: error: --set agent.horizon=abc: not a number"
+    assert got["traceback"]["error"] == "RuntimeError: CUDA out of memory"
+    assert got["stopped"]["error"] is None and got["stopped"]["eta_s"] == 200 / 10.0
+
+    text = format_status(study_status(study, tmp_path))
+    assert "2 failed (below)" in text and "1 stopped" in text
+    assert f"failed: {runs[1].dir}: sd: error: --set agent.horizon=abc: not a number" in text.splitlines()
+    assert f"failed: {runs[2].dir}: RuntimeError: CUDA out of memory" in text.splitlines()
