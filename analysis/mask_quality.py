@@ -1,10 +1,13 @@
 """The mask-quality table: how good each mask source of the study is, measured by
 `sd masks eval` against the simulator's GT masks on held-out test-split frames. It says
 what "SD^SegFormer_5" really learned from (e.g. the offline substitute without pretrained
-weights) next to the return tables."""
+weights) next to the return tables. A second table gives each task-relevant part's recall
+and its share of the pixels: the pooled numbers are those of the large parts, and a small
+object (coffee-button's button) can be missed without moving them."""
 from __future__ import annotations
 
 import html
+import json
 
 import pandas as pd
 
@@ -12,7 +15,8 @@ from analysis import labels
 from sd import atomic
 
 COLUMNS = ["task", "spec", "label", "name", "n_examples", "seed", "frames", "iou", "precision",
-           "recall", "frame_iou_p10", "empty_pred_frac", "fit_seconds", "predict_ms_per_frame_batch1"]
+           "recall", "frame_iou_p10", "empty_pred_frac", "part_recall", "fit_seconds",
+           "predict_ms_per_frame_batch1"]
 HEADER = ["Task", "Mask source", "What it is", "IoU", "Precision", "Recall",
           "Frame IoU p10", "Frames", "Fit s"]
 
@@ -37,20 +41,49 @@ def _rows(frame: pd.DataFrame) -> list[list[str]]:
 
 NOTE = ("Pooled over all pixels of held-out test-split frames (unseen videos and states) vs the "
         "simulator's GT mask; frame IoU p10 = 10th percentile of per-frame IoU.")
+PART_HEADER = ["Task", "Mask source", "Part", "Share of pixels", "Recall"]
+PART_NOTE = ("Recall by part: the fraction of each task-relevant part's GT pixels the mask "
+             "keeps, on the same frames; share = the part's pixels over all pixels of those frames. "
+             "A source evaluated before this column existed has no rows here (rerun its evaluation).")
+
+
+def _part_rows(frame: pd.DataFrame) -> list[list[str]]:
+    """One row per (source, part), in each task's part order; sources without the column
+    (older CSVs, an empty cell) contribute none."""
+    rows = []
+    for _, r in frame.iterrows():
+        cell = r.get("part_recall")
+        if not isinstance(cell, str) or not cell.strip():
+            continue
+        for part, v in json.loads(cell).items():
+            rows.append([labels.task_label(r["task"]), r["spec"], part, f"{100 * v['share']:.2f}%",
+                         "–" if v["recall"] is None else f"{v['recall']:.3f}"])
+    return rows
+
+
+def _md_table(header, rows) -> list[str]:
+    return (["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+            + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def _html_table(header, rows) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
 def write(frame: pd.DataFrame, out: dict, *, profile: str) -> None:
     """out: md, csv, html -> paths."""
-    rows = _rows(frame)
-    md = ["# Mask sources vs ground truth", "",
-          "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
-    md += ["| " + " | ".join(r) + " |" for r in rows]
-    md += ["", f"- {NOTE}", f"- Study profile {profile}."]
+    rows, parts = _rows(frame), _part_rows(frame)
+    md = ["# Mask sources vs ground truth", "", *_md_table(HEADER, rows),
+          "", f"- {NOTE}", f"- Study profile {profile}."]
+    if parts:
+        md += ["", "## Recall by part", "", *_md_table(PART_HEADER, parts), "", f"- {PART_NOTE}"]
     atomic.atomic_write_text(out["md"], "\n".join(md) + "\n")
     atomic.atomic_write_csv(out["csv"], frame)
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in HEADER)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    by_part = (f"<h3>Recall by part</h3>{_html_table(PART_HEADER, parts)}<p>{html.escape(PART_NOTE)}</p>"
+               if parts else "")
     atomic.atomic_write_text(out["html"], (
         "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Mask sources</title></head><body>"
-        f"<h2>Mask sources vs ground truth</h2><table><thead><tr>{head}</tr></thead>"
-        f"<tbody>{body}</tbody></table><p>{html.escape(NOTE)}</p></body></html>\n"))
+        f"<h2>Mask sources vs ground truth</h2>{_html_table(HEADER, rows)}<p>{html.escape(NOTE)}</p>"
+        f"{by_part}</body></html>\n"))

@@ -191,3 +191,31 @@ def test_a_success_table_of_runs_without_success_is_one_line(tmp_path):
     params, out = table_job(tmp_path, {"title": "Success", "score": "success"}, ["dreamer"])
     with pytest.raises(UserError, match="score 'success', but none of its runs logs a success_rate"):
         pipeline.make_table(params, out)
+
+
+def test_mask_quality_lists_each_parts_recall_and_skips_sources_measured_before_it(tmp_path):
+    from analysis import mask_quality
+    base = {"spec": "segformer-10", "label": "", "name": "segformer-10", "n_examples": 10, "seed": 0,
+            "frames": 200, "iou": 0.85, "precision": 0.9, "recall": 0.93, "frame_iou_p10": 0.8,
+            "empty_pred_frac": 0.0, "fit_seconds": 279.0}
+    new = {**base, "task": "metaworld/coffee-button",
+           "part_recall": '{"arm": {"share": 0.0712, "recall": 0.951}, "button": {"share": 0.0009, '
+                          '"recall": 0.412}, "mug": {"share": 0.0, "recall": null}}'}
+    old = {**base, "task": "metaworld/drawer-close"}                      # a CSV from before the column
+    paths = []
+    for i, row in enumerate((new, old)):
+        paths.append(tmp_path / f"{i}.csv")
+        pd.DataFrame([row]).to_csv(paths[-1], index=False)
+    out = {ext: tmp_path / f"mq.{ext}" for ext in ("md", "csv", "html")}
+    mask_quality.write(mask_quality.load(paths), out, profile="metaworld-easy")
+    md = out["md"].read_text()
+    head, parts = md.split("## Recall by part")
+    assert "| MW Coffee Button |" in head and "| MW Drawer Close |" in head     # both in the main table
+    rows = [line for line in parts.splitlines() if line.startswith("| MW")]
+    assert rows == ["| MW Coffee Button | segformer-10 | arm | 7.12% | 0.951 |",
+                    "| MW Coffee Button | segformer-10 | button | 0.09% | 0.412 |",
+                    "| MW Coffee Button | segformer-10 | mug | 0.00% | – |"]
+    assert "<h3>Recall by part</h3>" in out["html"].read_text()
+    # no source measured by part: no second table at all
+    mask_quality.write(mask_quality.load(paths[1:]), out, profile="metaworld-easy")
+    assert "Recall by part" not in out["md"].read_text()

@@ -52,6 +52,22 @@ def test_learned_sources_need_a_fitted_dir(tmp_path):
 
 # --- corrupted GT -------------------------------------------------------------------------
 
+def test_part_stats_give_each_parts_share_and_recall():
+    from sd.masks.evaluate import part_recall_json, part_stats
+    # 2 frames of 2 x 4: part 1 has 5 pixels (4 kept), part 2 has 2 (none kept), part 3 none
+    parts = np.array([[[1, 1, 0, 2], [0, 0, 0, 0]],
+                      [[1, 1, 1, 0], [0, 2, 0, 0]]], np.uint8)
+    pred = np.array([[[1, 1, 0, 0], [1, 0, 0, 0]],
+                     [[1, 0, 1, 0], [0, 0, 0, 1]]], bool)
+    got = part_stats(pred, parts, ("arm", "button", "mug"))
+    assert got == {"arm": {"share": 5 / 16, "recall": 4 / 5}, "button": {"share": 2 / 16, "recall": 0.0},
+                   "mug": {"share": 0.0, "recall": None}}
+    import json
+    assert json.loads(part_recall_json(got)) == {"arm": {"share": 0.3125, "recall": 0.8},
+                                                 "button": {"share": 0.125, "recall": 0.0},
+                                                 "mug": {"share": 0.0, "recall": None}}
+
+
 def test_corrupt_drop_removes_whole_parts_at_rate_p():
     _, masks, parts = synthetic(400)
     pred = CorruptedGT("corrupt-drop0.3", seed=1).predict(None, gt_masks=masks, parts=parts)

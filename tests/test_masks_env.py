@@ -1,6 +1,7 @@
 """Mask pipeline steps on the real distracted envs: example collection (deterministic, masks
 are the env's GT), the quality report, the CLI end to end."""
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -58,6 +59,16 @@ def test_eval_of_corrupted_gt_measures_what_it_should(tmp_path):
     gone = eval_model(TASK, tmp_path / "gone.csv", spec="corrupt-flicker1", frames=6, log=lambda s: None)
     assert gone["recall"] == 0.0 and gone["iou"] == 0.0
     assert gone["frame_iou_mean"] == 0.0 and gone["empty_pred_frac"] == 1.0
+    # each relevant part's recall: all of it kept by the GT, none by the empty mask; the
+    # parts' shares add up to the GT mask's share of the same frames' pixels
+    from sd.masks.evaluate import collect_test_frames
+    _, masks, _, names = collect_test_frames(TASK, 6)
+    kept, lost = json.loads(ident["part_recall"]), json.loads(gone["part_recall"])
+    assert list(kept) == list(names) == ["cart", "pole"]
+    assert all(v["recall"] == 1.0 for v in kept.values()) and all(v["recall"] == 0.0 for v in lost.values())
+    assert abs(sum(v["share"] for v in kept.values()) - masks.mean()) < 1e-5
+    with open(tmp_path / "ident.csv") as f:
+        assert json.loads(next(csv.DictReader(f))["part_recall"]) == kept
     eroded = eval_model(TASK, tmp_path / "erode.csv", spec="corrupt-erode1", frames=6, log=lambda s: None)
     assert eroded["precision"] == 1.0 and eroded["recall"] < 1.0
     rows = list(csv.DictReader(open(tmp_path / "erode.csv")))

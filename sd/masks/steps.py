@@ -7,6 +7,7 @@ request returns the existing directory without refitting (force=True refits).
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from pathlib import Path
 
@@ -115,9 +116,9 @@ def eval_model(task: str, out_csv, *, model_dir=None, spec: str | None = None, f
     else:
         source = load_mask_source(spec, seed=seed)
     log(f"collecting {frames} test-split frames of {task}")
-    images, masks, parts = collect_test_frames(task, frames, seed, videos=videos)
+    images, masks, parts, part_names = collect_test_frames(task, frames, seed, videos=videos)
     log(f"predicting with {source.name}")
-    metrics, _ = evaluate(source, images, masks, parts, batch_size=batch_size)
+    metrics, _ = evaluate(source, images, masks, parts, part_names=part_names, batch_size=batch_size)
     row = {"task": task, "spec": source.spec, "name": source.name,
            "label": info.get("label", "corrupted simulator GT" if spec else ""),
            "n_examples": info.get("n_examples", ""), "seed": seed,
@@ -128,4 +129,8 @@ def eval_model(task: str, out_csv, *, model_dir=None, spec: str | None = None, f
         f"recall {row['recall']:.3f} (fit {row['fit_seconds']:.1f} s, predict "
         f"{row['predict_seconds_per_batch']:.3f} s per batch of {batch_size}, "
         f"{row['predict_ms_per_frame_batch1']:.1f} ms per single frame) -> {out_csv}")
+    by_part = json.loads(row["part_recall"])
+    log("recall by part: " + ", ".join(
+        f"{name} {'-' if v['recall'] is None else format(v['recall'], '.3f')} ({100 * v['share']:.2f}% of pixels)"
+        for name, v in by_part.items()))
     return row
