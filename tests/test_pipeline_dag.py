@@ -149,7 +149,8 @@ def test_slurm_profile_plans_the_paper_study(tmp_path):
 def test_metaworld_easy_plans_the_pilot_study_and_its_success_tables(tmp_path):
     """Issue 34's profile: Dreamer* on the three easy tasks (the pilot), the distracted
     coffee-button and drawer-close study with SegFormer-10 fitted once per task, RePo, the
-    sparse variant, and a success-rate table beside the return table."""
+    sparse variant, the random floor on both study tasks, and a success-rate table beside
+    the return table."""
     jobs = planned(dry_run(tmp_path, "tables", "figures", profile="metaworld-easy"))
     runs = "results/metaworld-easy/runs"
     trained = sorted(o.removeprefix(f"{runs}/").removesuffix("/done") for o in jobs["train"])
@@ -163,6 +164,8 @@ def test_metaworld_easy_plans_the_pilot_study_and_its_success_tables(tmp_path):
         f"results/metaworld-easy/masks/metaworld-{t}/segformer-10/seed0/model.json"
         for t in ("coffee-button", "drawer-close")]
     assert len(jobs["baseline_repo"]) == 2
+    assert sorted(o.removeprefix(f"{runs}/").removesuffix("/done") for o in jobs["baseline_random"]) == [
+        f"metaworld-{t}/random/seed{s}" for t in ("coffee-button", "drawer-close") for s in (0, 1)]
     assert {"table_final", "table_success", "figure_curves", "figure_success_curves"} <= set(jobs)
 
 

@@ -40,7 +40,7 @@ run:
 train_threads: 1
 masks:
   seed: 0                # one fitted SegFormer-10 per task, shared by every run seed
-baselines: [repo]
+baselines: [repo, random]   # random: the floor, each easy task's success rate with no learning
 experiments:
   pilot:
     description: >-
@@ -57,17 +57,18 @@ experiments:
       distracted drawer-close (video backgrounds; test-split videos at evaluation): Dreamer,
       SD-GT, SD-approx on a SegFormer fitted on 10 examples (the offline substitute for the
       paper's SD^SegFormer_10: no pretrained weights can be had here), Dreamer* on the clean
-      env; drawer-close is the pilot's pick of drawer-close / handle-press (its Dreamer*
+      env, and the uniform random policy (the floor: the untrained agents' step-0
+      evaluations already succeed in 0-5 of 10 episodes here); drawer-close is the pilot's pick of drawer-close / handle-press (its Dreamer*
       learns it at this budget)
     tasks: [metaworld/drawer-close]
-    methods: [dreamer, sd-gt, sd-approx@segformer-10, dreamer-star]
+    methods: [dreamer, sd-gt, sd-approx@segformer-10, dreamer-star, random]
   easy-coffee:
     description: >-
-      the same four methods on distracted coffee-button, the task where the paper finds SD's
+      the same methods on distracted coffee-button, the task where the paper finds SD's
       advantage largest (small task-relevant objects), at train ratio 256: its
       Dreamer* does not learn it at 64
     tasks: [metaworld/coffee-button]
-    methods: [dreamer, sd-gt, sd-approx@segformer-10, dreamer-star]
+    methods: [dreamer, sd-gt, sd-approx@segformer-10, dreamer-star, random]
     run: {train_ratio: 256}
   repo:
     description: >-
