@@ -13,6 +13,7 @@ import pandas as pd
 
 from analysis import labels
 from sd import atomic
+from sd.errors import UserError
 
 COLUMNS = ["task", "spec", "label", "name", "n_examples", "seed", "frames", "iou", "precision",
            "recall", "frame_iou_p10", "empty_pred_frac", "part_recall", "fit_seconds",
@@ -43,22 +44,43 @@ NOTE = ("Pooled over all pixels of held-out test-split frames (unseen videos and
         "simulator's GT mask; frame IoU p10 = 10th percentile of per-frame IoU.")
 PART_HEADER = ["Task", "Mask source", "Part", "Share of pixels", "Recall"]
 PART_NOTE = ("Recall by part: the fraction of each task-relevant part's GT pixels the mask "
-             "keeps, on the same frames; share = the part's pixels over all pixels of those frames. "
-             "A source evaluated before this column existed has no rows here (rerun its evaluation).")
+             "keeps, on the same frames; share = the part's pixels over all pixels of those frames.")
 
 
-def _part_rows(frame: pd.DataFrame) -> list[list[str]]:
-    """One row per (source, part), in each task's part order; sources without the column
-    (older CSVs, an empty cell) contribute none."""
-    rows = []
+def _part_cell(r) -> dict | None:
+    """A source's {part: {share, recall}} from its `part_recall` cell; None when the source
+    was evaluated before the column existed (an older CSV, an empty cell)."""
+    cell = r.get("part_recall")
+    if not isinstance(cell, str) or not cell.strip():
+        return None
+    try:
+        parts = json.loads(cell)
+        return {str(k): (float(v["share"]), None if v["recall"] is None else float(v["recall"]))
+                for k, v in parts.items()}
+    except (ValueError, TypeError, KeyError, AttributeError):
+        raise UserError(f"mask quality of {r['task']} {r['spec']}: part_recall {cell[:80]!r} is not "
+                        "the {part: {share, recall}} JSON that `sd masks eval` writes (rerun its "
+                        "evaluation)") from None
+
+
+def _part_rows(frame: pd.DataFrame) -> tuple[list[list[str]], list[str]]:
+    """One row per (source, part), in each task's part order, and the sources without the
+    column (named under the table, not dropped in silence)."""
+    rows, without = [], []
     for _, r in frame.iterrows():
-        cell = r.get("part_recall")
-        if not isinstance(cell, str) or not cell.strip():
+        parts = _part_cell(r)
+        if parts is None:
+            without.append(f"{labels.task_label(r['task'])} {r['spec']}")
             continue
-        for part, v in json.loads(cell).items():
-            rows.append([labels.task_label(r["task"]), r["spec"], part, f"{100 * v['share']:.2f}%",
-                         "–" if v["recall"] is None else f"{v['recall']:.3f}"])
-    return rows
+        for part, (share, recall) in parts.items():
+            rows.append([labels.task_label(r["task"]), r["spec"], part, f"{100 * share:.2f}%",
+                         "–" if recall is None else f"{recall:.3f}"])
+    return rows, without
+
+
+def _part_note(without: list[str]) -> str:
+    return PART_NOTE + (" Not by part (evaluated before this column existed; rerun their "
+                        f"evaluation): {', '.join(without)}." if without else "")
 
 
 def _md_table(header, rows) -> list[str]:
@@ -74,14 +96,15 @@ def _html_table(header, rows) -> str:
 
 def write(frame: pd.DataFrame, out: dict, *, profile: str) -> None:
     """out: md, csv, html -> paths."""
-    rows, parts = _rows(frame), _part_rows(frame)
+    rows, (parts, without) = _rows(frame), _part_rows(frame)
+    note = _part_note(without)
     md = ["# Mask sources vs ground truth", "", *_md_table(HEADER, rows),
           "", f"- {NOTE}", f"- Study profile {profile}."]
     if parts:
-        md += ["", "## Recall by part", "", *_md_table(PART_HEADER, parts), "", f"- {PART_NOTE}"]
+        md += ["", "## Recall by part", "", *_md_table(PART_HEADER, parts), "", f"- {note}"]
     atomic.atomic_write_text(out["md"], "\n".join(md) + "\n")
     atomic.atomic_write_csv(out["csv"], frame)
-    by_part = (f"<h3>Recall by part</h3>{_html_table(PART_HEADER, parts)}<p>{html.escape(PART_NOTE)}</p>"
+    by_part = (f"<h3>Recall by part</h3>{_html_table(PART_HEADER, parts)}<p>{html.escape(note)}</p>"
                if parts else "")
     atomic.atomic_write_text(out["html"], (
         "<!DOCTYPE html><html><head><meta charset='utf-8'><title>Mask sources</title></head><body>"

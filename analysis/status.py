@@ -7,14 +7,16 @@ run per Snakemake job: core-hours when `train_threads` is 1).
 A study that spans sessions resumes each run from its checkpoint; this is what to look at
 before starting the next session's share (`snakemake -j2 ... --config profile=NAME`).
 
-A run's train.log holds every attempt (a dated line starts each); where the last attempt
-ended, it says how: "stopped" when its last line is the run's own stop message (`sd: stopped
-by SIGTERM at env step ...`), "failed" when it ended in an error line (`sd: error: ...`) or
-a traceback, whose last line is then shown. Otherwise "running" means the run's logs
-(metrics.jsonl, eval.jsonl, train.log) were written in the last `--stale` seconds (a run
-writes a metrics row every `log_every` env steps, ~1.5 min in the CPU studies), and a run
-that is not finished and not running is "stopped" (killed without a word: a lost machine,
-SIGKILL). A stopped run resumes from its last checkpoint (every `ckpt_every` env steps),
+A run's train.log holds every attempt, between a dated start line and (jobs started by
+this version of the rules) an end line with the command's exit status. Where the last
+attempt ended, it says how: "stopped" for the run's own stop message (`sd: stopped by
+SIGTERM at env step ...`), a second Ctrl-C, or a kill by a signal without a word; "failed"
+for an error line (`sd: error: ...`), a traceback (its exception line is then shown) or
+another non-zero status. Otherwise "running" means the run's logs (metrics.jsonl,
+eval.jsonl, train.log) were written in the last `--stale` seconds (a run writes a metrics
+row every `log_every` env steps, ~1.5 min in the CPU studies), and a run that is not
+finished and not running is "stopped" (killed with its job: a lost machine, SIGKILL to the
+group). A stopped run resumes from its last checkpoint (every `ckpt_every` env steps),
 which may be a little behind its last logged step; a failed one reruns the same way once
 its cause is mended. "To extend": finished below the study's budget (a raised `steps`), which the
 next run resumes. "Damaged": a log with a line that does not parse before its last.
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import json
 import re
+import signal
 import statistics
 import time
 from pathlib import Path
@@ -32,10 +35,19 @@ from sd.agent import rundir      # light: no torch at import
 
 STALE_S = 600.0
 LOGS = (*rundir.LOG_FILES, rundir.TRAIN_LOG)         # what a run writes as it goes
-ATTEMPT = "== "                                      # common.smk's train_shell starts each attempt so
-STOPPED = re.compile(r"^[\w.-]+: stopped by SIG\w+ ")  # sd.errors.RunStopped, through exit_code
-ERROR = re.compile(r"^[\w.-]+: error: ")             # sd.errors.UserError, through exit_code
+# common.smk's train_shell starts each attempt with a dated line and, from session 28 on,
+# ends it with one holding the command's exit status; logs of older jobs have no end line.
+ATTEMPT = re.compile(r"== \d{4}-\d\d-\d\dT[^\r\n]*: snakemake job[^\r\n]*")  # anywhere: a killed bar has no newline
+EXITED = re.compile(r"^== \S+: exit (\d+)$")
+PROG = r"^[\w./-]+(?: [\w.-]+)*: "                  # "sd", "sd train", "baselines/repo/train.py"
+STOPPED = re.compile(PROG + r"stopped by SIG\w+ ")   # sd.errors.RunStopped, through exit_code
+INTERRUPTED = re.compile(PROG + r"interrupted$")     # a second Ctrl-C, through exit_code
+ERROR = re.compile(PROG + r"error: ")                # sd.errors.UserError (and argparse), through exit_code
 EXCEPTION = re.compile(r"^[A-Za-z_][\w.]*(: |$)")     # "ValueError: ...", "KeyboardInterrupt"
+TRACEBACK = "Traceback (most recent call last):"
+BAR = re.compile(r"\d+%\|")                          # a tqdm progress bar's refresh
+STOP_SIGNALS = {signal.SIGHUP, signal.SIGINT, signal.SIGKILL, signal.SIGTERM}  # ways to stop a job
+SIGNAL_NUMBERS = {s.value for s in signal.Signals}
 TAIL_BYTES = 64 * 1024                               # a traceback's last attempt fits; progress bars are cut
 
 
@@ -56,27 +68,65 @@ def _restored(done: Path) -> bool:
         return False
 
 
+def _exception_line(lines: list[str]) -> tuple[str | None, bool]:
+    """The last traceback's exception line ("SomeError: why": the first unindented line
+    after its frames) and whether only indented lines (a message's continuation) follow it."""
+    heads = [i for i, ln in enumerate(lines) if ln.strip() == TRACEBACK]
+    if not heads:
+        return None, False
+    rest = lines[heads[-1] + 1:]
+    k = next((k for k, ln in enumerate(rest) if ln.strip() and not ln[:1].isspace()), None)
+    if k is None or not EXCEPTION.match(rest[k]):
+        return None, False
+    return rest[k].strip(), all(not ln.strip() or ln[:1].isspace() for ln in rest[k + 1:])
+
+
 def last_attempt_end(train_log: Path) -> tuple[str | None, str | None]:
-    """How the last attempt in a run's train.log ended: ("stopped", line) when its last line
-    is the run's own stop message, ("failed", line) when it is an error line or the end of a
-    traceback, (None, None) for anything else (still going, or killed without a word). Only
-    the log's tail is read: progress bars (a carriage return per refresh) make it long."""
+    """How the last attempt in a run's train.log ended: ("stopped", line) for the run's own
+    stop message, a second Ctrl-C, or a kill by a signal with no word; ("failed", line) for an
+    error line, a traceback's exception line, or another non-zero exit status; (None, None)
+    for a run still going, an attempt that exited 0 (its `done` decides), or a log that
+    cannot tell. Where train_shell wrote the attempt's exit status, that decides whether it
+    ended; in an older log without one, only its last line can. Only the log's tail is read:
+    progress bars (a carriage return per refresh) make it long."""
     try:
         with train_log.open("rb") as f:
             f.seek(max(f.seek(0, 2) - TAIL_BYTES, 0))
             tail = f.read().decode("utf-8", "replace")
     except OSError:
         return None, None
-    attempt = tail.rsplit("\n" + ATTEMPT, 1)[-1]          # this attempt alone (or the tail's part of it)
-    lines = [ln.strip() for ln in re.split(r"[\r\n]", attempt) if ln.strip()]
+    starts = list(ATTEMPT.finditer(tail))
+    attempt = tail[starts[-1].end():] if starts else tail      # this attempt alone (or the tail's part of it)
+    lines = [ln.rstrip() for ln in re.split(r"[\r\n]", attempt) if ln.strip()]
+    exits = [k for k, ln in enumerate(lines) if EXITED.match(ln)]
+    if exits:                                          # ended, with its status
+        status = int(EXITED.match(lines[exits[-1]]).group(1))
+        said = [ln for ln in lines[:exits[-1]] if not BAR.search(ln)]     # indented as printed
+        if status == 0:
+            return None, None
+        for ln in map(str.strip, reversed(said)):
+            if STOPPED.match(ln) or INTERRUPTED.match(ln):
+                return "stopped", ln
+            if ERROR.match(ln):
+                return "failed", ln
+        exc, _ = _exception_line(said)
+        if exc:
+            return "failed", exc
+        if status - 128 in STOP_SIGNALS:               # killed by a stop signal, no word: resumes like a stop
+            return "stopped", f"exit status {status} ({signal.Signals(status - 128).name})"
+        if status > 128 and status - 128 in SIGNAL_NUMBERS:  # a crash: SIGSEGV, SIGABRT, ...
+            return "failed", f"exit status {status} ({signal.Signals(status - 128).name})"
+        return "failed", f"exit status {status}"
     if not lines:
         return None, None
-    if STOPPED.match(lines[-1]):
-        return "stopped", lines[-1]
-    if ERROR.match(lines[-1]):
-        return "failed", lines[-1]
-    if any(ln.startswith("Traceback (most recent call last)") for ln in lines) and EXCEPTION.match(lines[-1]):
-        return "failed", lines[-1]                     # a traceback's last line: "SomeError: why"
+    last = lines[-1].strip()
+    if STOPPED.match(last) or INTERRUPTED.match(last):
+        return "stopped", last
+    if ERROR.match(last):
+        return "failed", last
+    exc, only_continued = _exception_line(lines)
+    if exc and only_continued:
+        return "failed", exc                           # a traceback's end last: "SomeError: why" (+ its message)
     return None, None                                  # a bar or a log line last: it went on after any
 
 

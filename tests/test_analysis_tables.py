@@ -216,6 +216,13 @@ def test_mask_quality_lists_each_parts_recall_and_skips_sources_measured_before_
                     "| MW Coffee Button | segformer-10 | button | 0.09% | 0.412 |",
                     "| MW Coffee Button | segformer-10 | mug | 0.00% | – |"]
     assert "<h3>Recall by part</h3>" in out["html"].read_text()
+    assert "rerun their evaluation): MW Drawer Close segformer-10." in parts   # named, not dropped
     # no source measured by part: no second table at all
     mask_quality.write(mask_quality.load(paths[1:]), out, profile="metaworld-easy")
     assert "Recall by part" not in out["md"].read_text()
+    # a cell that is not the JSON `sd masks eval` writes: one line naming the source
+    from sd.errors import UserError
+    pd.DataFrame([{**new, "part_recall": '{"arm": 0.9}'}]).to_csv(paths[0], index=False)
+    with pytest.raises(UserError, match=r"mask quality of metaworld/coffee-button segformer-10: "
+                                        r"part_recall '\{\"arm\": 0.9\}' is not the"):
+        mask_quality.load(paths[:1]).pipe(mask_quality.write, out, profile="metaworld-easy")

@@ -1,6 +1,7 @@
 """Adding a baseline as a rule (baselines/README.md): a throwaway folder under baselines/
 with a rules.smk and its code, enabled by listing it in the study, appears in the DAG and
 its runs reach the tables, with no edit anywhere else."""
+import re
 import shutil
 import subprocess
 import sys
@@ -129,13 +130,15 @@ def test_throwaway_baseline_reaches_the_table(workflow_copy):
     study.write_text(yaml.safe_dump(config))
     _, text = snakemake(repo, study, "-n", "tables")
     assert text.count("rule baseline_throwaway:") == 2 and "Params have changed" in text
-    # train_shell: the run folder's train.log keeps every attempt under a dated line, where
-    # Snakemake's log holds the last; a failing command fails the job (through the tee)
+    # train_shell: the run folder's train.log keeps every attempt between a dated line and
+    # one with its exit status, where Snakemake's log holds the last; a failing command fails
+    # the job (through the tee)
     snakemake(repo, study, "-j1", "--keep-going", "tables", ok=False)
-    attempts = (run / "train.log").read_text().split("== ")[1:]
-    assert len(attempts) == 2 and all(": snakemake job, log " in a for a in attempts)
-    assert attempts[0].endswith(f"trained seed 1 for {smoke['run']['steps']} steps\n")
-    assert attempts[1].endswith("throwaway: refusing 200000 steps\n")
+    text = (run / "train.log").read_text()
+    attempts = re.findall(r"^== \S+: snakemake job, log [^\n]*\n(.*?)^== \S+: exit (\d+)$", text, re.M | re.S)
+    assert len(attempts) == 2 and text.count("== ") == 4, text
+    assert attempts[0][0].endswith(f"trained seed 1 for {smoke['run']['steps']} steps\n") and attempts[0][1] == "0"
+    assert attempts[1] == ("throwaway: refusing 200000 steps\n", "1")      # sys.exit(message): status 1
     assert log.read_text() == "throwaway: refusing 200000 steps\n"
     assert (run / "done").exists()                   # update(): restored after the failure
 

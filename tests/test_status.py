@@ -135,3 +135,54 @@ def test_how_the_last_attempt_ended_is_read_from_train_log_at_once(tmp_path, cap
     assert "2 failed (below)" in text and "1 stopped" in text
     assert f"failed: {runs[1].dir}: sd: error: --set agent.horizon=abc: not a number" in text.splitlines()
     assert f"failed: {runs[2].dir}: RuntimeError: CUDA out of memory" in text.splitlines()
+
+
+def test_last_attempt_end_reads_the_exit_line_and_the_message_before_it(tmp_path):
+    """train_shell's end line (`== <time>: exit N`) says the attempt ended and with what
+    status; the message before it says how. Logs without an end line (older jobs, a run
+    still going) are read from their last lines, without taking a caught traceback or a
+    later log line for the end."""
+    from analysis.status import last_attempt_end
+
+    start = "\n== 2026-12-25T10:00:00+00:00: snakemake job, log x.log\n"
+    end = "== 2026-12-25T11:00:00+00:00: exit {}\n"
+    frames = 'Traceback (most recent call last):\n  File "x.py", line 3, in <module>\n    load()\n'
+    stop = "sd: stopped by SIGTERM at env step 12,000 (checkpoint written; rerun the same command to resume)"
+    logs = {
+        "argparse": (start + "usage: sd train [-h] ...\nsd train: error: unrecognized arguments: --foo\n"
+                     + end.format(2), ("failed", "sd train: error: unrecognized arguments: --foo")),
+        "baseline prog": (start + "baselines/repo/train.py: error: --steps: not a number\n" + end.format(2),
+                          ("failed", "baselines/repo/train.py: error: --steps: not a number")),
+        "multi-line exception": (
+            start + BAR + "\n" + frames + "RuntimeError: Error(s) in loading state_dict for WorldModel:\n"
+            '\tMissing key(s) in state_dict: "enc.w".\n' + end.format(1),
+            ("failed", "RuntimeError: Error(s) in loading state_dict for WorldModel:")),
+        "multi-line exception, no end line": (
+            start + frames + "RuntimeError: Error(s) in loading:\n\tMissing key(s).\n",
+            ("failed", "RuntimeError: Error(s) in loading:")),
+        "stop message, then the end": (
+            start + BAR + "\nSIGTERM: stopping at the end of this episode\n" + BAR + "\r" + BAR + "\n"
+            + stop + "\n" + end.format(143), ("stopped", stop)),
+        "second Ctrl-C": (start + BAR + "\nsd: interrupted\n" + end.format(130), ("stopped", "sd: interrupted")),
+        "SIGKILL, no word": (start + BAR + "\r" + BAR + "\n" + end.format(137),
+                             ("stopped", "exit status 137 (SIGKILL)")),
+        "segfault": (start + BAR + "\n" + end.format(139), ("failed", "exit status 139 (SIGSEGV)")),
+        "plain status 1": (start + "something went wrong\n" + end.format(1), ("failed", "exit status 1")),
+        "finished": (start + "trained 200 steps\n" + end.format(0), (None, None)),
+        # running: a caught traceback earlier, then the run's own stop notice while it
+        # finishes its episode (no end line yet)
+        "caught, then the stop notice": (
+            start + frames + "ValueError: caught\n" + BAR + "\nSIGTERM: stopping at the end of this episode\n",
+            (None, None)),
+        # a killed attempt's bar has no newline: the next start line is glued to it, and the
+        # killed attempt's traceback is not the new attempt's
+        "glued start": (start + frames + "ValueError: old\n" + BAR + "\r" + BAR
+                        + start.lstrip("\n") + BAR + "\r" + BAR, (None, None)),
+        "an old failed attempt, then a new one going": (
+            start + "sd: error: disk full\n" + end.format(2) + start + BAR, (None, None)),
+    }
+    for name, (text, want) in logs.items():
+        path = tmp_path / f"{name}.log"
+        path.write_text(text)
+        assert last_attempt_end(path) == want, name
+    assert last_attempt_end(tmp_path / "absent.log") == (None, None)

@@ -138,14 +138,22 @@ def train_shell(command: str) -> str:
     (sd.agent.train.StopRequest): the job's shell waits for it (a no-op trap defers the
     signal until the command is done, and the job's status stays the command's), and tee
     ignores both, so the command's last lines still reach the logs rather than a closed
-    pipe. Snakemake waits for its running jobs on either signal."""
+    pipe. Snakemake waits for its running jobs on either signal.
+
+    An attempt's lines in train.log: a dated start line (after a newline, in case a killed
+    attempt's progress bar left none), what the command printed, and an end line with its
+    exit status, which `sd status` reads (analysis/status.py); the job's status stays the
+    command's."""
     return (
         "trap : INT TERM; "   # wait for the command (children get default handlers back)
         "set -o pipefail; "   # the command's status, not tee's (whatever shell.prefix says)
+        "rc=0; "
         "mkdir -p {params.out:q} && printf '%s' {params.run_yaml:q} > {params.out:q}/run.yaml.tmp"
         " && mv -f {params.out:q}/run.yaml.tmp {params.out:q}/run.yaml"
-        " && printf '== %s: snakemake job, log %s\\n' \"$(date -Is)\" {log:q} >> {params.out:q}/train.log"
+        " && printf '\\n== %s: snakemake job, log %s\\n' \"$(date -Is)\" {log:q} >> {params.out:q}/train.log"
         " && OMP_NUM_THREADS={threads} MKL_NUM_THREADS={threads} " + command +
         " --config {params.out:q}/run.yaml --threads {threads} --out {params.out:q} 2>&1"
-        " | (trap '' INT TERM; exec tee -a {params.out:q}/train.log) > {log:q}"
+        " | (trap '' INT TERM; exec tee -a {params.out:q}/train.log) > {log:q} || rc=$?; "
+        "printf '== %s: exit %s\\n' \"$(date -Is)\" \"$rc\" >> {params.out:q}/train.log || true; "
+        "exit $rc"
     )
