@@ -57,3 +57,26 @@ def test_a_bad_task_is_one_line_and_writes_nothing(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("zeros baseline: error: unknown task 'dmc/nope'") and "\n" not in err
     assert not out.exists()
+
+
+def test_each_evaluation_is_written_as_it_ends_and_done_only_at_the_end(tmp_path):
+    """A run in progress shows its evaluations so far (what `sd status` reads); one cut
+    short (here: the policy fails in the second evaluation) keeps them and has no `done`."""
+    out = tmp_path / "run"
+    calls = {"n": 0}
+
+    def breaks_later(action_space, rng):
+        def act(obs):
+            calls["n"] += 1
+            if calls["n"] > 2 * 4:                       # the first evaluation: 2 episodes x 4 steps
+                raise RuntimeError("policy broke")
+            return np.zeros(action_space.shape, np.float32)
+        return act
+
+    args = ["--task", "dmc/cartpole-swingup", "--steps", "20", "--eval-every", "10", "--eval-episodes", "2",
+            "--episode-limit", "4", "--render-quality", "fast", "--out", str(out)]
+    with pytest.raises(RuntimeError, match="policy broke"):
+        main("breaks", breaks_later, args)
+    rows = [json.loads(line) for line in (out / rundir.EVALS).read_text().splitlines()]
+    assert [r["step"] for r in rows] == [0] and len(rows[0]["returns"]) == 2
+    assert not (out / rundir.DONE).exists()

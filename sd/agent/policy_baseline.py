@@ -97,9 +97,11 @@ def main(name: str, make_policy: Callable, argv=None, description: str | None = 
         successes = [s for _, _, s in results]
         if all(s is not None for s in successes):           # Meta-World
             rows[-1].update(success_rate=float(np.mean(successes)), successes=successes)
-        print(f"step {step}: return {rows[-1]['return_mean']:.1f}", file=sys.stderr, flush=True)
+        success = f", success {rows[-1]['success_rate']:.1f}" if "success_rate" in rows[-1] else ""
+        print(f"step {step}: return {rows[-1]['return_mean']:.1f}{success}", file=sys.stderr, flush=True)
+        # after each evaluation, so that `sd status` sees the run going (and how far)
+        atomic_write(out / rundir.EVALS, "".join(json.dumps(r) + "\n" for r in rows))
     env.close()
-    atomic_write(out / rundir.EVALS, "".join(json.dumps(r) + "\n" for r in rows))
     summary = {"baseline": name, "evaluations": len(rows), "wall_s": time.time() - start,
                "final_return": rows[-1]["return_mean"]}
     atomic_write(out / rundir.DONE, json.dumps(summary, indent=1))  # last: the run is complete
