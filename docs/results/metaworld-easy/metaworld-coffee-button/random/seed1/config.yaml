@@ -1,0 +1,10 @@
+baseline: random
+episode_limit: 0
+eval_episodes: 10
+eval_every: 5000
+out: results/metaworld-easy/runs/metaworld-coffee-button/random/seed1
+render_quality: fast
+seed: 1
+steps: 30000
+task: metaworld/coffee-button
+videos: null
