@@ -27,6 +27,11 @@ printf '%s\\n' "$@" > "$FAKE_SLURM_ARGS"
 echo 4242
 """
 FAKE_SQUEUE = "#!/bin/bash\nexit 0\n"
+# The SLURM plugin (2.8.0) guesses an account from `sacct` before each submission, even with
+# --slurm-no-account, and fails the job where sacct is missing (a machine without slurm-wlm):
+# a stand-in that knows no account lets it proceed without one, as on a cluster without
+# accounting.
+FAKE_SACCT = "#!/bin/bash\nexit 0\n"
 
 
 def test_a_paper_training_job_asks_for_what_the_profile_promises(tmp_path):
@@ -34,7 +39,7 @@ def test_a_paper_training_job_asks_for_what_the_profile_promises(tmp_path):
     4 CPUs, 32 GB and 72 h (profiles/slurm/config.yaml's `train`), run in the workdir."""
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
-    for name, text in (("sbatch", FAKE_SBATCH), ("squeue", FAKE_SQUEUE)):
+    for name, text in (("sbatch", FAKE_SBATCH), ("squeue", FAKE_SQUEUE), ("sacct", FAKE_SACCT)):
         (bin_dir / name).write_text(text)
         (bin_dir / name).chmod(0o755)
     args_file, work = tmp_path / "sbatch.args", tmp_path / "work"
@@ -52,7 +57,8 @@ def test_a_paper_training_job_asks_for_what_the_profile_promises(tmp_path):
             time.sleep(0.5)
         time.sleep(0.5)                       # the stand-in has written all its lines
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)   # it would wait for job 4242 for ever
+        if proc.poll() is None:                   # (a failed submission ends it: keep its output)
+            os.killpg(proc.pid, signal.SIGKILL)   # it would wait for job 4242 for ever
         output = proc.communicate()[0]
     assert args_file.exists(), output[-3000:]
     args = args_file.read_text().splitlines()
