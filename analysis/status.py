@@ -35,8 +35,8 @@ from sd.agent import rundir      # light: no torch at import
 
 STALE_S = 600.0
 LOGS = (*rundir.LOG_FILES, rundir.TRAIN_LOG)         # what a run writes as it goes
-# common.smk's train_shell starts each attempt with a dated line and, from session 28 on,
-# ends it with one holding the command's exit status; logs of older jobs have no end line.
+# common.smk's train_shell starts each attempt with a dated line and ends it with one holding
+# the command's exit status; logs of jobs from before that end line have none.
 ATTEMPT = re.compile(r"== \d{4}-\d\d-\d\dT[^\r\n]*: snakemake job[^\r\n]*")  # anywhere: a killed bar has no newline
 EXITED = re.compile(r"^== \S+: exit (\d+)$")
 PROG = r"^[\w./-]+(?: [\w.-]+)*: "                  # "sd", "sd train", "baselines/repo/train.py"
@@ -47,7 +47,6 @@ EXCEPTION = re.compile(r"^[A-Za-z_][\w.]*(: |$)")     # "ValueError: ...", "Keyb
 TRACEBACK = "Traceback (most recent call last):"
 BAR = re.compile(r"\d+%\|")                          # a tqdm progress bar's refresh
 STOP_SIGNALS = {signal.SIGHUP, signal.SIGINT, signal.SIGKILL, signal.SIGTERM}  # ways to stop a job
-SIGNAL_NUMBERS = {s.value for s in signal.Signals}
 TAIL_BYTES = 64 * 1024                               # a traceback's last attempt fits; progress bars are cut
 
 
@@ -66,6 +65,14 @@ def _restored(done: Path) -> bool:
         return "restored_from" in json.loads(done.read_text())
     except (OSError, ValueError, TypeError):
         return False
+
+
+def _signal_of(status: int) -> signal.Signals | None:
+    """The signal a shell's exit status 128 + N says ended the command, if any."""
+    try:
+        return signal.Signals(status - 128) if status > 128 else None
+    except ValueError:
+        return None
 
 
 def _exception_line(lines: list[str]) -> tuple[str | None, bool]:
@@ -112,11 +119,10 @@ def last_attempt_end(train_log: Path) -> tuple[str | None, str | None]:
         exc, _ = _exception_line(said)
         if exc:
             return "failed", exc
-        if status - 128 in STOP_SIGNALS:               # killed by a stop signal, no word: resumes like a stop
-            return "stopped", f"exit status {status} ({signal.Signals(status - 128).name})"
-        if status > 128 and status - 128 in SIGNAL_NUMBERS:  # a crash: SIGSEGV, SIGABRT, ...
-            return "failed", f"exit status {status} ({signal.Signals(status - 128).name})"
-        return "failed", f"exit status {status}"
+        sig = _signal_of(status)
+        line = f"exit status {status}" + (f" ({sig.name})" if sig else "")
+        # killed by a stop signal without a word: resumes like a stop; else a crash (SIGSEGV, ...) or an error
+        return ("stopped" if sig in STOP_SIGNALS else "failed"), line
     if not lines:
         return None, None
     last = lines[-1].strip()
